@@ -1,0 +1,93 @@
+"""Bezier curves of any degree: evaluation (numpy or torch, vectorised) and least-squares fitting.
+
+Lanes are quadratic Bezier curves (3 control points) in the project, as in STSU and the paper,
+but nothing here assumes the degree. Fitting uses a chord-length parameterisation: the sample
+points get parameters proportional to the arc length along the polyline, which keeps the fit
+faithful on curves whose samples are unevenly spaced (STSU's raster-order fit bends lateral
+lanes; we do not reproduce that).
+"""
+
+from __future__ import annotations
+
+from math import comb
+from typing import TypeVar
+
+import numpy as np
+import torch
+
+Array = TypeVar("Array", np.ndarray, torch.Tensor)
+
+
+def bernstein_basis(n_control: int, t: Array) -> Array:
+    """Bernstein basis (P, K) for K = ``n_control`` control points at parameters ``t`` (P,)."""
+    degree = n_control - 1
+    coeffs = [comb(degree, k) for k in range(n_control)]
+    if isinstance(t, torch.Tensor):
+        k = torch.arange(n_control, dtype=t.dtype, device=t.device)
+        c = torch.tensor(coeffs, dtype=t.dtype, device=t.device)
+        return c * t[:, None] ** k * (1 - t[:, None]) ** (degree - k)
+    t = np.asarray(t, dtype=np.float64)
+    k = np.arange(n_control)
+    return np.asarray(coeffs, dtype=np.float64) * t[:, None] ** k * (1 - t[:, None]) ** (degree - k)
+
+
+def uniform_parameters(n_points: int, like: Array | None = None) -> Array:
+    """t = k / (P − 1), k = 0 … P − 1 (P = ``n_points``), as numpy or as a tensor like ``like``."""
+    if isinstance(like, torch.Tensor):
+        return torch.linspace(0.0, 1.0, n_points, dtype=like.dtype, device=like.device)
+    return np.linspace(0.0, 1.0, n_points)
+
+
+def evaluate_bezier(control_points: Array, t: Array | int) -> Array:
+    """Points of Bezier curves (..., K, D) at parameters ``t`` (P,) (or P uniform ones) → (..., P, D)."""
+    if isinstance(t, int):
+        t = uniform_parameters(t, control_points)
+    basis = bernstein_basis(control_points.shape[-2], t)  # (P, K)
+    return basis @ control_points
+
+
+def chord_length_parameters(points: np.ndarray) -> np.ndarray:
+    """Parameters t (M,) ∈ [0, 1] proportional to cumulative arc length along a polyline (M, D)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    if cum[-1] <= 0:
+        return np.linspace(0.0, 1.0, len(points))
+    return cum / cum[-1]
+
+
+def fit_bezier(points: np.ndarray, n_control: int = 3, pin_endpoints: bool = False) -> np.ndarray:
+    """Least-squares Bezier (K, D) through polyline samples (M, D), chord-length parameterised.
+
+    With ``pin_endpoints`` the first and last control points are the polyline's end points and only
+    the inner ones are fitted, so connected lanes stay connected exactly. Needs M ≥ 2; with fewer
+    points than control points the problem is solved in the least-norm sense.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or len(points) < 2:
+        raise ValueError(f"fit_bezier needs a polyline (M >= 2, D), got shape {points.shape}")
+    t = chord_length_parameters(points)
+    basis = bernstein_basis(n_control, t)  # (M, K)
+    if not pin_endpoints or n_control <= 2:
+        if pin_endpoints:
+            return points[[0, -1]].copy()
+        cp, *_ = np.linalg.lstsq(basis, points, rcond=None)
+        return cp
+    start, end = points[0], points[-1]
+    rhs = points - basis[:, :1] * start - basis[:, -1:] * end
+    inner, *_ = np.linalg.lstsq(basis[:, 1:-1], rhs, rcond=None)
+    return np.concatenate([start[None], inner, end[None]], axis=0)
+
+
+def resample_polyline(points: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Points (M', D) at equal arc-length spacing (≤ ``spacing_m``) along a polyline (M, D), ends kept."""
+    points = np.asarray(points, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(int(np.ceil(cum[-1] / spacing_m)), 1) + 1
+    s = np.linspace(0.0, cum[-1], n)
+    return np.stack([np.interp(s, cum, points[:, d]) for d in range(points.shape[1])], axis=1)
+
+
+def polyline_length(points: np.ndarray) -> float:
+    """Arc length of a polyline (M, D)."""
+    return float(np.linalg.norm(np.diff(np.asarray(points, dtype=np.float64), axis=0), axis=1).sum())
