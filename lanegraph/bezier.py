@@ -1,10 +1,10 @@
 """Bezier curves of any degree: evaluation (numpy or torch, vectorised) and least-squares fitting.
 
 Lanes are quadratic Bezier curves (3 control points) in the project, as in STSU and the paper,
-but nothing here assumes the degree. Fitting uses a chord-length parameterisation: the sample
-points get parameters proportional to the arc length along the polyline, which keeps the fit
-faithful on curves whose samples are unevenly spaced (STSU's raster-order fit bends lateral
-lanes; we do not reproduce that).
+but nothing here assumes the degree. Fitting starts from a chord-length parameterisation (the
+samples get parameters proportional to arc length along the polyline, which keeps the fit
+faithful on unevenly spaced samples; STSU's raster-order fit bends lateral lanes and is not
+reproduced) and refines the parameters so that the fit minimises the geometric error.
 """
 
 from __future__ import annotations
@@ -55,27 +55,79 @@ def chord_length_parameters(points: np.ndarray) -> np.ndarray:
     return cum / cum[-1]
 
 
-def fit_bezier(points: np.ndarray, n_control: int = 3, pin_endpoints: bool = False) -> np.ndarray:
-    """Least-squares Bezier (K, D) through polyline samples (M, D), chord-length parameterised.
+def fit_bezier(points: np.ndarray, n_control: int = 3, pin_endpoints: bool = False, refine: bool = True) -> np.ndarray:
+    """Least-squares Bezier (K, D) through polyline samples (M, D).
+
+    The samples' parameters start from chord length. With ``refine`` (the default) control points
+    and parameters are then optimised together (Levenberg–Marquardt on the distances of the
+    samples to the curve), so the fit minimises geometric rather than parametric error: exact
+    samples of a Bezier curve give back its control points, however they are spaced.
+    ``refine=False`` is the plain chord-length fit.
 
     With ``pin_endpoints`` the first and last control points are the polyline's end points and only
-    the inner ones are fitted, so connected lanes stay connected exactly. Needs M ≥ 2; with fewer
-    points than control points the problem is solved in the least-norm sense.
+    the inner ones are fitted, so connected lanes stay connected exactly. Needs M ≥ 2; with no
+    more samples than control points the least-norm chord-length solution is returned.
     """
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or len(points) < 2:
         raise ValueError(f"fit_bezier needs a polyline (M >= 2, D), got shape {points.shape}")
-    t = chord_length_parameters(points)
+    if pin_endpoints and n_control <= 2:
+        return points[[0, -1]].copy()
+    t0 = chord_length_parameters(points)
+    cp0 = _fit_at(points, t0, n_control, pin_endpoints)
+    if not refine or len(points) <= n_control:
+        return cp0
+    return _refine(points, cp0, t0, pin_endpoints)
+
+
+def _fit_at(points: np.ndarray, t: np.ndarray, n_control: int, pin_endpoints: bool) -> np.ndarray:
     basis = bernstein_basis(n_control, t)  # (M, K)
-    if not pin_endpoints or n_control <= 2:
-        if pin_endpoints:
-            return points[[0, -1]].copy()
+    if not pin_endpoints:
         cp, *_ = np.linalg.lstsq(basis, points, rcond=None)
         return cp
     start, end = points[0], points[-1]
     rhs = points - basis[:, :1] * start - basis[:, -1:] * end
     inner, *_ = np.linalg.lstsq(basis[:, 1:-1], rhs, rcond=None)
     return np.concatenate([start[None], inner, end[None]], axis=0)
+
+
+def _refine(points: np.ndarray, cp0: np.ndarray, t0: np.ndarray, pin_endpoints: bool) -> np.ndarray:
+    """Joint least squares over free control points and inner sample parameters (t₀ = 0, t_M = 1 fixed)."""
+    from scipy.optimize import least_squares
+
+    m, d = points.shape
+    k = len(cp0)
+    free = np.arange(1, k - 1) if pin_endpoints else np.arange(k)
+    n_cp = len(free) * d
+
+    def unpack(x):
+        cp = cp0.copy()
+        cp[free] = x[:n_cp].reshape(-1, d)
+        t = np.concatenate([[0.0], x[n_cp:], [1.0]])
+        return cp, t
+
+    def residuals(x):
+        cp, t = unpack(x)
+        return (bernstein_basis(k, t) @ cp - points).ravel()
+
+    def jacobian(x):
+        cp, t = unpack(x)
+        jac = np.zeros((m, d, n_cp + m - 2))
+        basis = bernstein_basis(k, t)[:, free]  # (M, F)
+        for j in range(d):
+            jac[:, j, j:n_cp:d] = basis
+        velocity = bernstein_basis(k - 1, t) @ ((k - 1) * np.diff(cp, axis=0))  # (M, D)
+        inner = np.arange(1, m - 1)
+        jac[inner, :, n_cp + inner - 1] = velocity[inner]
+        return jac.reshape(m * d, -1)
+
+    x0 = np.concatenate([cp0[free].ravel(), t0[1:-1]])
+    result = least_squares(residuals, x0, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    cp, _ = unpack(result.x)
+    # Keep the refinement only where it helps (it can't hurt at the optimum, but guard NaNs).
+    if not np.all(np.isfinite(cp)) or result.cost > 0.5 * np.sum(residuals(x0) ** 2) + 1e-15:
+        return cp0
+    return cp
 
 
 def resample_polyline(points: np.ndarray, spacing_m: float) -> np.ndarray:

@@ -65,14 +65,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name, text in _PLANNED.items():
         p = sub.add_parser(name, help=f"{text} (not yet available)", description=text)
-        p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-        p.set_defaults(func=_planned(name))
+        p.set_defaults(func=_planned(name), accepts_any_arguments=True)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and not getattr(args, "accepts_any_arguments", False):
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2

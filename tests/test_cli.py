@@ -1,0 +1,44 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from lanegraph import __version__
+from lanegraph.cli import main
+
+SUBCOMMANDS = ["demo", "synth", "train", "eval", "predict", "score", "prepare", "bench", "export"]
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, "-m", "lanegraph", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_help_lists_every_subcommand_and_version():
+    res = _run("--help")
+    assert res.returncode == 0
+    for name in SUBCOMMANDS:
+        assert f"    {name}" in res.stdout
+    res = _run("--version")
+    assert res.returncode == 0 and res.stdout.strip() == f"lanegraph {__version__}"
+
+
+def test_demo_writes_pictures_and_a_valid_lane_graph(tmp_path):
+    res = _run("demo", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    for name in ("example_bev.png", "example_camera.png", "example_lane_graph.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    data = json.loads((tmp_path / "example_lane_graph.json").read_text())
+    assert data["frame"] == "cam_ground" and len(data["lanes"]) > 5 and data["edges"]
+
+
+@pytest.mark.parametrize("name", [n for n in SUBCOMMANDS if n != "demo"])
+def test_planned_commands_fail_with_one_clear_line(name, capsys):
+    assert main([name, "--anything"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"lanegraph {name}: error:") and "not available" in err and "\n" not in err
+
+
+def test_no_command_prints_help(capsys):
+    assert main([]) == 2
+    assert "usage" in capsys.readouterr().err

@@ -1,0 +1,59 @@
+import json
+import os
+
+import numpy as np
+import pytest
+
+from lanegraph.errors import InputError
+from lanegraph.lane_graph import LaneGraph
+from lanegraph.lane_graph_files import read_lane_graphs, write_lane_graphs
+
+
+def _graphs(n=3):
+    rng = np.random.default_rng(0)
+    return [LaneGraph(rng.uniform(-25, 25, (k, 3, 2)), rng.uniform(0, 1, k), np.array([[0, k - 1]]) if k else None,
+                      np.array([0.5]) if k else None, sample_id=f"seq/{i:06d}") for i, k in enumerate([2, 0, 4][:n])]
+
+
+def test_jsonl_and_json_round_trip(tmp_path):
+    graphs = _graphs()
+    write_lane_graphs(tmp_path / "g.jsonl", graphs)
+    back = read_lane_graphs(tmp_path / "g.jsonl")
+    assert [g.sample_id for g in back] == [g.sample_id for g in graphs]
+    for a, b in zip(graphs, back):
+        np.testing.assert_array_equal(a.control_points, b.control_points)
+        np.testing.assert_array_equal(a.edges, b.edges)
+    write_lane_graphs(tmp_path / "one.json", graphs[:1])
+    assert read_lane_graphs(tmp_path / "one.json")[0].to_dict() == graphs[0].to_dict()
+    (tmp_path / "list.json").write_text(json.dumps([g.to_dict() for g in graphs]))
+    assert len(read_lane_graphs(tmp_path / "list.json")) == 3
+
+
+def test_writes_leave_no_temporary_files(tmp_path):
+    write_lane_graphs(tmp_path / "g.jsonl", _graphs())
+    assert os.listdir(tmp_path) == ["g.jsonl"]
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ('{"lanes": []}\n{"lanes": [', r"g.jsonl:2: malformed JSON"),
+        ('{"lanes": [{"control_points": [[NaN, 1], [0, 2], [0, 3]]}]}', r"g.jsonl:1: malformed JSON \(NaN"),
+        ('{"lanes": [{"control_points": [[0, 1], [0, 2], [0, 3]]}], "edges": [[0, 5]]}', r"g.jsonl:1: edges\[0\]"),
+        ("[1, 2]", r"g.jsonl:1: expected a JSON object"),
+    ],
+)
+def test_malformed_files_give_one_clear_line(tmp_path, content, message):
+    path = tmp_path / "g.jsonl"
+    path.write_text(content)
+    with pytest.raises(InputError, match=message) as info:
+        read_lane_graphs(path)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_and_binary_files(tmp_path):
+    with pytest.raises(InputError, match="file not found"):
+        read_lane_graphs(tmp_path / "nope.jsonl")
+    (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(InputError, match="cannot read"):
+        read_lane_graphs(tmp_path / "bin.json")
