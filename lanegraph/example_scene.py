@@ -99,7 +99,7 @@ def render_flat_ground(camera: Camera, polylines: list[np.ndarray], lane_width_m
     dist, _ = tree.query(ground_xz[hit], distance_upper_bound=lane_width_m)
     road = dist <= lane_width_m / 2 + 0.05
     ground = np.where(road[:, None], np.array([92.0, 92.0, 96.0]), np.array([86.0, 120.0, 60.0]))
-    ground += rng.normal(0, 6, size=ground.shape)
+    ground += rng.normal(0, 3, size=ground.shape)
     image[hit] = ground
     return np.clip(image, 0, 255).astype(np.uint8)
 
@@ -114,7 +114,8 @@ def write_example(out_dir: str | Path) -> dict[str, Path]:
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    camera = nuscenes_like_camera()
+    # Crop away most of the sky: the picture is about the ground (and the crop keeps K true).
+    camera = nuscenes_like_camera().cropped(0, 190, 800, 258)
     graph = example_lane_graph(camera)
     lanes, _ = example_map_lanes()
     image = render_flat_ground(camera, lanes)

@@ -57,3 +57,10 @@ def test_missing_and_binary_files(tmp_path):
     (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00garbage")
     with pytest.raises(InputError, match="cannot read"):
         read_lane_graphs(tmp_path / "bin.json")
+
+
+def test_written_files_get_ordinary_permissions(tmp_path):
+    write_lane_graphs(tmp_path / "g.jsonl", _graphs())
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "g.jsonl").stat().st_mode & 0o777 == 0o666 & ~mask
