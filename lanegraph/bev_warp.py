@@ -14,6 +14,7 @@ bilinear with zero padding and differentiable in the features, K and the poses.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -42,14 +43,30 @@ def cam_from_reference_ground(
     )
 
 
+@dataclass(frozen=True)
+class VisibilityLimits:
+    """Which ground cells count as seen by a frame (besides lying inside its image).
+
+    Attributes:
+        min_depth_m: cells closer than this in front of the camera are invisible.
+        min_depression_deg: "below the horizon" with a margin: the ray from the camera to the
+            cell must point at least this far below the ground plane's horizon. Grazing rays
+            turn a tiny pitch error into metres on the ground, so they are masked.
+        max_range_m: cells farther than this (on the ground, from the point below the camera)
+            are invisible; None for no limit.
+    """
+
+    min_depth_m: float = 0.5
+    min_depression_deg: float = 1.0
+    max_range_m: float | None = None
+
+
 def bev_sampling_grid(
     K: torch.Tensor,
     image_size: tuple[int, int],
     cam_from_ref_ground: torch.Tensor,
     grid: BEVGrid,
-    min_depth_m: float = 0.5,
-    min_depression_deg: float = 1.0,
-    max_range_m: float | None = None,
+    limits: VisibilityLimits = VisibilityLimits(),
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Where each frame sees each BEV cell, and whether it really does.
 
@@ -58,12 +75,7 @@ def bev_sampling_grid(
         image_size: (W, H) of the images K belongs to.
         cam_from_ref_ground: (N, 4, 4) reference cam-ground → frame camera.
         grid: BEV grid in the reference cam-ground frame (Y rows × X cols).
-        min_depth_m: cells closer than this in front of the camera are invisible.
-        min_depression_deg: "below the horizon" with a margin: the ray from the camera to the
-            cell must point at least this far below the ground plane's horizon. Grazing rays
-            turn a tiny pitch error into metres on the ground, so they are masked.
-        max_range_m: cells farther than this (on the ground, from the point below the camera)
-            are invisible; None for no limit.
+        limits: depth, horizon and range limits of visibility.
 
     Returns:
         sample: (N, Y, X, 2) coordinates for ``grid_sample(align_corners=False)``.
@@ -95,16 +107,16 @@ def bev_sampling_grid(
     dist = pts.norm(dim=-1)  # camera centre → cell
     sin_depression = cam_height[:, None, None] / dist.clamp_min(1e-6)
     visible = (
-        (depth > min_depth_m)
+        (depth > limits.min_depth_m)
         & (u >= -0.5)
         & (u <= width - 0.5)
         & (v >= -0.5)
         & (v <= height - 0.5)
-        & (sin_depression >= math.sin(math.radians(min_depression_deg)))
+        & (sin_depression >= math.sin(math.radians(limits.min_depression_deg)))
     )
-    if max_range_m is not None:
+    if limits.max_range_m is not None:
         ground_range = torch.sqrt((dist**2 - cam_height[:, None, None] ** 2).clamp_min(0.0))
-        visible &= ground_range <= max_range_m
+        visible &= ground_range <= limits.max_range_m
     # Invisible cells sample far outside the image, so they read zeros even without the mask.
     sample = torch.where(visible[..., None], sample, torch.full_like(sample, -2.0))
     return sample, visible[:, None]
@@ -116,9 +128,7 @@ def warp_to_bev(
     image_size: tuple[int, int],
     cam_from_ref_ground: torch.Tensor,
     grid: BEVGrid,
-    min_depth_m: float = 0.5,
-    min_depression_deg: float = 1.0,
-    max_range_m: float | None = None,
+    limits: VisibilityLimits = VisibilityLimits(),
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Warp feature maps (N, C, Hf, Wf) of N frames into a reference BEV grid.
 
@@ -136,9 +146,7 @@ def warp_to_bev(
             f"expected K (N, 3, 3) and cam_from_ref_ground (N, 4, 4) with N = {n}, got "
             f"{tuple(K.shape)} and {tuple(cam_from_ref_ground.shape)}"
         )
-    sample, visible = bev_sampling_grid(
-        K, image_size, cam_from_ref_ground, grid, min_depth_m, min_depression_deg, max_range_m
-    )
+    sample, visible = bev_sampling_grid(K, image_size, cam_from_ref_ground, grid, limits)
     mask = visible.to(features.dtype)
     bev = F.grid_sample(
         features, sample.to(features.dtype), mode="bilinear", padding_mode="zeros", align_corners=False

@@ -4,7 +4,7 @@ import torch
 from scipy.ndimage import map_coordinates
 
 from lanegraph.bev_grid import BEVGrid
-from lanegraph.bev_warp import bev_sampling_grid, cam_from_reference_ground, warp_to_bev
+from lanegraph.bev_warp import VisibilityLimits, bev_sampling_grid, cam_from_reference_ground, warp_to_bev
 from lanegraph.cam_ground import cam_from_cam_ground, ego_from_cam_ground, project_ground_points
 from lanegraph.example_scene import nuscenes_like_camera
 from lanegraph.transforms import compose, invert_rigid, make_rigid, rotation_from_rpy, transform_points
@@ -121,7 +121,7 @@ def test_visibility_mask():
     grid = BEVGrid((-60.0, 60.0), (-20.0, 100.0), 1.0)
     K = torch.from_numpy(cam.K)[None]
     pose = torch.from_numpy(cam_from_cam_ground(cam))[None]
-    _, visible = bev_sampling_grid(K, (cam.width, cam.height), pose, grid, max_range_m=70.0)
+    _, visible = bev_sampling_grid(K, (cam.width, cam.height), pose, grid, VisibilityLimits(max_range_m=70.0))
     v = visible[0, 0].numpy()
     c = grid.cell_centers()
     behind = c[..., 1] < 0
