@@ -77,6 +77,9 @@ def fit_bezier(points: np.ndarray, n_control: int = 3, pin_endpoints: bool = Fal
     cp0 = _fit_at(points, t0, n_control, pin_endpoints)
     if not refine or len(points) <= n_control:
         return cp0
+    residual = bernstein_basis(n_control, t0) @ cp0 - points
+    if np.abs(residual).max() < 1e-6 * max(polyline_length(points), 1.0):
+        return cp0  # already exact (straight lanes): nothing to refine
     return _refine(points, cp0, t0, pin_endpoints)
 
 
@@ -122,7 +125,8 @@ def _refine(points: np.ndarray, cp0: np.ndarray, t0: np.ndarray, pin_endpoints: 
         return jac.reshape(m * d, -1)
 
     x0 = np.concatenate([cp0[free].ravel(), t0[1:-1]])
-    result = least_squares(residuals, x0, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    result = least_squares(residuals, x0, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                           max_nfev=100)
     cp, _ = unpack(result.x)
     # Keep the refinement only where it helps (it can't hurt at the optimum, but guard NaNs).
     if not np.all(np.isfinite(cp)) or result.cost > 0.5 * np.sum(residuals(x0) ** 2) + 1e-15:

@@ -16,6 +16,13 @@ from lanegraph.errors import InputError
 from lanegraph.transforms import check_rigid, invert_rigid
 
 
+#: OpenCV camera axes (x right, y down, z forward) expressed in ego axes (x forward, y left, z up):
+#: the rotation of a camera looking straight ahead, level.
+EGO_FROM_OPENCV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+#: Intrinsics of nuScenes CAM_FRONT at its native 1600×900 (about 64° horizontal field of view).
+NUSCENES_FRONT_K = np.array([[1266.4, 0.0, 816.3], [0.0, 1266.4, 491.5], [0.0, 0.0, 1.0]])
+
+
 def _check_intrinsics(K) -> np.ndarray:
     try:
         K = np.asarray(K, dtype=np.float64)

@@ -16,14 +16,10 @@ from scipy.spatial import cKDTree
 from lanegraph.bev_grid import TARGET_GRID
 from lanegraph.bezier import resample_polyline
 from lanegraph.cam_ground import pixels_to_ground
-from lanegraph.camera import Camera
+from lanegraph.camera import EGO_FROM_OPENCV, NUSCENES_FRONT_K, Camera
 from lanegraph.lane_clipping import ConvexRegion, lanes_from_polylines
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.transforms import make_rigid, rotation_from_rpy
-
-#: Rotation taking OpenCV camera axes (x right, y down, z forward) to ego axes (x fwd, y left, z up).
-EGO_FROM_OPENCV = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-
 
 def nuscenes_like_camera(
     width: int = 800, height: int = 448, height_m: float = 1.51, pitch_deg: float = 1.5, roll_deg: float = 0.8,
@@ -33,7 +29,7 @@ def nuscenes_like_camera(
 
     ``pitch_deg`` > 0 looks down; ``roll_deg`` > 0 rolls clockwise as seen from behind.
     """
-    K = np.array([[1266.4, 0.0, 816.3], [0.0, 1266.4, 491.5], [0.0, 0.0, 1.0]])
+    K = NUSCENES_FRONT_K
     # Tilts in ego axes: pitch about ego y (positive = nose down), roll about ego x.
     rot = rotation_from_rpy(np.radians(roll_deg), np.radians(pitch_deg), np.radians(yaw_deg)) @ EGO_FROM_OPENCV
     full = Camera(K, 1600, 900, make_rigid(rot, np.array([1.70, 0.0, height_m])))

@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from lanegraph.bev_grid import BEVGrid
-from lanegraph.bezier import fit_bezier, polyline_length
+from lanegraph.bezier import fit_bezier, polyline_length, resample_polyline
 from lanegraph.lane_graph import LaneGraph
 
 _EPS = 1e-9
@@ -37,10 +37,14 @@ class ConvexRegion:
         return cls(np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]]), np.array([-x0, x1, -z0, z1]))
 
     @classmethod
-    def field_of_view(cls, half_fov_rad: float) -> "ConvexRegion":
-        """The wedge |x| ≤ z·tan(half_fov) in front of the camera (apex at the cam-ground origin)."""
-        tan = np.tan(half_fov_rad)
-        return cls(np.array([[1.0, -tan], [-1.0, -tan]]), np.zeros(2))
+    def field_of_view(cls, left_rad: float, right_rad: float | None = None) -> "ConvexRegion":
+        """The wedge −z·tan(left) ≤ x ≤ z·tan(right) in front of the camera (apex at the cam-ground origin).
+
+        ``right_rad`` defaults to ``left_rad`` (a symmetric field of view of twice that angle).
+        """
+        tan_l = np.tan(left_rad)
+        tan_r = np.tan(left_rad if right_rad is None else right_rad)
+        return cls(np.array([[1.0, -tan_r], [-1.0, -tan_l]]), np.zeros(2))
 
     def intersect(self, other: "ConvexRegion") -> "ConvexRegion":
         return ConvexRegion(np.concatenate([self.normals, other.normals]), np.concatenate([self.offsets, other.offsets]))
@@ -85,27 +89,19 @@ def clip_polyline(polyline: np.ndarray, region: ConvexRegion, min_length_m: floa
     starts, ends = p[:-1], p[1:]
     s_in, s_out = region.clip_segments(starts, ends)
     inside = s_out - s_in > _EPS
+    # Segment k flows into k + 1 inside the region when it leaves at its end and k + 1 enters at its start.
+    flows = inside[:-1] & inside[1:] & (s_out[:-1] >= 1.0 - _EPS) & (s_in[1:] <= _EPS)
+    first = np.nonzero(inside & ~np.concatenate([[False], flows]))[0]
+    last = np.nonzero(inside & ~np.concatenate([flows, [False]]))[0]
     pieces: list[PolylinePiece] = []
-    current: list[np.ndarray] = []
-    current_at_start = False
-    last = len(starts) - 1
-    for k in range(len(starts)):
-        if not inside[k]:
-            continue
-        a = starts[k] + s_in[k] * (ends[k] - starts[k])
-        b = starts[k] + s_out[k] * (ends[k] - starts[k])
-        continues = bool(current) and s_in[k] <= _EPS  # entered at this segment's start, right after the last
-        if not continues:
-            if current:
-                pieces.append(PolylinePiece(np.array(current), current_at_start, False))
-            current = [a]
-            current_at_start = k == 0 and s_in[k] <= _EPS
-        current.append(b)
-        if s_out[k] < 1.0 - _EPS or k == last:
-            pieces.append(PolylinePiece(np.array(current), current_at_start, k == last and s_out[k] >= 1.0 - _EPS))
-            current = []
-    if current:
-        pieces.append(PolylinePiece(np.array(current), current_at_start, False))
+    n_seg = len(starts)
+    for ka, kb in zip(first, last):
+        a = starts[ka] + s_in[ka] * (ends[ka] - starts[ka])
+        b = starts[kb] + s_out[kb] * (ends[kb] - starts[kb])
+        pts = np.concatenate([a[None], starts[ka + 1: kb + 1], b[None]])
+        at_start = ka == 0 and s_in[ka] <= _EPS
+        at_end = kb == n_seg - 1 and s_out[kb] >= 1.0 - _EPS
+        pieces.append(PolylinePiece(pts, bool(at_start), bool(at_end)))
     pieces = [_drop_repeats(pc) for pc in pieces]
     return [pc for pc in pieces if len(pc.points) >= 2 and polyline_length(pc.points) >= max(min_length_m, _EPS)]
 
@@ -114,6 +110,13 @@ def _drop_repeats(piece: PolylinePiece) -> PolylinePiece:
     pts = piece.points
     keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9])
     return PolylinePiece(pts[keep], piece.at_start, piece.at_end)
+
+
+def _fitting_samples(points: np.ndarray, max_points: int = 40) -> np.ndarray:
+    """At most ``max_points`` evenly spaced samples of a piece (the fit's cost grows with their number)."""
+    if len(points) <= max_points:
+        return points
+    return resample_polyline(points, polyline_length(points) / (max_points - 1) * 1.0001)
 
 
 def lanes_from_polylines(
@@ -160,7 +163,8 @@ def lanes_from_polylines(
         for j in successors[i]
         if j in first_piece
     ]
-    control_points = np.array([fit_bezier(pc.points, 3, pin_endpoints) for pc in pieces]).reshape(-1, 3, 2)
+    control_points = np.array([fit_bezier(_fitting_samples(pc.points), 3, pin_endpoints) for pc in pieces])
+    control_points = control_points.reshape(-1, 3, 2)
     graph = LaneGraph(
         control_points,
         edges=np.array(edges, dtype=np.int64).reshape(-1, 2),

@@ -28,7 +28,7 @@ def render_ground(
 
 def random_camera(rng: np.random.Generator, width: int = 320, height: int = 180) -> Camera:
     """A front camera with random height, pitch, roll, small yaw and mounting offset."""
-    from lanegraph.example_scene import EGO_FROM_OPENCV
+    from lanegraph.camera import EGO_FROM_OPENCV
     from lanegraph.transforms import make_rigid, rotation_from_rpy
 
     f = rng.uniform(0.7, 1.2) * width

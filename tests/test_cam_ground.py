@@ -7,7 +7,8 @@ from lanegraph.cam_ground import (
     project_ground_points,
 )
 from lanegraph.errors import InputError
-from lanegraph.example_scene import EGO_FROM_OPENCV, nuscenes_like_camera
+from lanegraph.camera import EGO_FROM_OPENCV
+from lanegraph.example_scene import nuscenes_like_camera
 from lanegraph.transforms import make_rigid, rotation_from_rpy, rigidity_error
 
 from ground_images import random_camera

@@ -1,0 +1,203 @@
+"""A synthetic driving sequence from one seed: road network, drive, camera, traffic, pictures, labels.
+
+Everything about a sequence follows from ``(seed, SynthConfig)``: the layout and its paint, the
+route and speed of the ego car, the camera's calibration and its per-frame pitch/roll jitter
+(the car body moving on its suspension, which the recorded calibration does not know — so a
+flat-ground warp with the recorded camera is never exact), buildings, trees, parked and moving
+vehicles, light and camera response. Frames are rendered on demand.
+
+Frames: 12 Hz like nuScenes' cameras; every 6th frame (2 Hz) is a labelled keyframe. Labels are
+DESIGN §4.1 lane graphs in the *recorded* camera's cam-ground frame: lanes clipped to the target
+area and to the camera's horizontal field of view, pieces shorter than 10 cells dropped, fitted
+with 3 control points, edges from the network.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lanegraph.bev_grid import TARGET_GRID, BEVGrid
+from lanegraph.cam_ground import ego_from_cam_ground
+from lanegraph.camera import EGO_FROM_OPENCV, NUSCENES_FRONT_K, Camera
+from lanegraph.driving import drive, random_route, route_polyline
+from lanegraph.ground_texture import GroundStyle, paint_ground
+from lanegraph.lane_clipping import ConvexRegion, lanes_from_polylines
+from lanegraph.lane_graph import LaneGraph
+from lanegraph.road_layouts import LAYOUTS, make_layout
+from lanegraph.scene_objects import place_static_objects, place_traffic
+from lanegraph.scene_renderer import LightStyle, SceneRenderer
+from lanegraph.transforms import compose, invert_rigid, make_rigid, rotation_from_rpy, transform_points
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """What every synthetic sequence shares; the seed decides the rest."""
+
+    width: int = 800
+    height: int = 448
+    duration_s: float = 20.0
+    rate_hz: float = 12.0
+    keyframe_every: int = 6
+    layouts: tuple[str, ...] = LAYOUTS
+    left_hand_p: float = 0.25
+    texture_resolution_m: float = 0.1
+    vehicles: int = 14
+    min_lane_length_m: float = 2.5  # STSU: lines shorter than 10 cells are dropped
+    grid: BEVGrid = field(default=TARGET_GRID)
+
+    @property
+    def n_frames(self) -> int:
+        return int(round(self.duration_s * self.rate_hz)) + 1
+
+
+@dataclass(frozen=True)
+class FrameInfo:
+    index: int
+    timestamp_s: float
+    world_from_ego: np.ndarray
+    keyframe: bool
+
+
+def _light(rng: np.random.Generator) -> LightStyle:
+    sunny = bool(rng.random() < 0.65)
+    overcast_sky = np.array([150.0, 158.0, 168.0]) * rng.uniform(0.85, 1.1)
+    return LightStyle(
+        sun_azimuth_rad=float(rng.uniform(-np.pi, np.pi)),
+        sun_elevation_rad=float(rng.uniform(0.25, 1.2)),
+        sunny=sunny,
+        ambient=float(rng.uniform(0.45, 0.65)) if sunny else float(rng.uniform(0.6, 0.8)),
+        sky_top=tuple(np.array([70.0, 120.0, 200.0]) * rng.uniform(0.8, 1.15)) if sunny else tuple(overcast_sky * 0.85),
+        sky_horizon=tuple(np.array([185.0, 205.0, 225.0]) * rng.uniform(0.9, 1.05)) if sunny else tuple(overcast_sky),
+        haze=tuple(np.array([175.0, 185.0, 195.0]) * rng.uniform(0.85, 1.05)),
+        fog_m=float(rng.uniform(150.0, 600.0)),
+        exposure=float(rng.uniform(0.8, 1.2)),
+        exposure_drift=float(rng.uniform(0.0, 0.1)),
+        noise_sigma=float(rng.uniform(1.0, 5.0)),
+        blur_sigma=float(rng.uniform(0.3, 1.0)),
+        shadow_strength=float(rng.uniform(0.3, 0.55)),
+    )
+
+
+def _ground_style(rng: np.random.Generator) -> GroundStyle:
+    tone = rng.uniform(60.0, 120.0)
+    return GroundStyle(
+        asphalt=(tone, tone, tone * rng.uniform(1.0, 1.08)),
+        asphalt_variation=float(rng.uniform(5.0, 18.0)),
+        grain=float(rng.uniform(4.0, 10.0)),
+        sidewalk=tuple(np.array([160.0, 156.0, 150.0]) * rng.uniform(0.8, 1.1)),
+        grass=tuple(np.array([80.0, 110.0, 55.0]) * rng.uniform(0.7, 1.2)),
+        white=tuple(np.array([225.0, 225.0, 220.0]) * rng.uniform(0.85, 1.0)),
+        patches=int(rng.integers(0, 25)),
+        cracks=int(rng.integers(0, 50)),
+    )
+
+
+def _camera_mount(rng: np.random.Generator, config: SynthConfig) -> Camera:
+    K = NUSCENES_FRONT_K.copy()
+    K[0, 0] *= rng.uniform(0.95, 1.05)
+    K[1, 1] = K[0, 0] * rng.uniform(0.995, 1.005)
+    K[0, 2] += rng.uniform(-15, 15)
+    K[1, 2] += rng.uniform(-15, 15)
+    pitch, roll, yaw = np.radians(rng.uniform(-0.5, 3.0)), np.radians(rng.uniform(-1.0, 1.0)), np.radians(rng.uniform(-1.0, 1.0))
+    rot = rotation_from_rpy(roll, pitch, yaw) @ EGO_FROM_OPENCV
+    mount = make_rigid(rot, np.array([rng.uniform(1.3, 1.9), rng.uniform(-0.1, 0.1), rng.uniform(1.4, 1.8)]))
+    return Camera(K, 1600, 900, mount).resized(config.width, config.height)
+
+
+class SyntheticSequence:
+    """One synthetic sequence. Cheap to construct compared with rendering all its frames."""
+
+    def __init__(self, seed: int, config: SynthConfig = SynthConfig()) -> None:
+        self.seed, self.config = seed, config
+        rng = np.random.default_rng([seed, 7])
+        self.layout = str(rng.choice(config.layouts))
+        self.left_hand = bool(rng.random() < config.left_hand_p)
+        self.network = make_layout(self.layout, rng, self.left_hand)
+        times = np.arange(config.n_frames) / config.rate_hz
+        speed_range = (5.0, 15.0)
+        route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0)
+        line = route_polyline(self.network, route)
+        start = float(rng.uniform(0.0, 20.0))
+        self.trajectory = drive(line, rng, config.duration_s, config.rate_hz, speed_range, float(rng.uniform(0.05, 0.3)), start)
+        self.route = route
+        self.camera = _camera_mount(rng, config)
+        self.frames = [
+            FrameInfo(i, float(times[i]), make_rigid(rotation_from_rpy(0, 0, self.trajectory.headings[i]),
+                                                     np.array([*self.trajectory.positions[i], 0.0])),
+                      i % config.keyframe_every == 0)
+            for i in range(config.n_frames)
+        ]
+        # Body pitch and roll on the suspension: smooth noise plus pitch from braking/acceleration.
+        accel = np.gradient(self.trajectory.speeds, times)
+        smooth = np.ones(9) / 9
+        pitch = np.convolve(rng.normal(0, 0.5, len(times)), smooth, "same") + 0.25 * accel
+        roll = np.convolve(rng.normal(0, 0.3, len(times)), smooth, "same")
+        self._body = [make_rigid(rotation_from_rpy(np.radians(r), np.radians(p), 0.0), np.zeros(3)) for r, p in zip(roll, pitch)]
+
+        center = self.trajectory.positions.mean(axis=0)
+        radius = float(np.linalg.norm(self.trajectory.positions - center, axis=1).max() + 110.0)
+        lo = self.trajectory.positions.min(axis=0) - 110.0
+        hi = self.trajectory.positions.max(axis=0) + 110.0
+        self.texture = paint_ground(self.network, lo, hi, rng, _ground_style(rng), config.texture_resolution_m)
+        self.static_boxes = place_static_objects(self.network, rng, center, radius,
+                                                 building_density=float(rng.uniform(0.3, 0.9)),
+                                                 tree_density=float(rng.uniform(0.2, 0.8)),
+                                                 parked_share=float(rng.uniform(0.2, 0.8)))
+        self.vehicles = place_traffic(self.network, rng, times, route, self.trajectory.arc_m, line, center, radius,
+                                      n_vehicles=config.vehicles, leader_p=0.6)
+        self.renderer = SceneRenderer(self.texture, self.static_boxes, _light(rng), config.width, config.height,
+                                      seed=int(rng.integers(2**31)))
+
+    # ------------------------------------------------------------------ frames
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def name(self) -> str:
+        return f"synth{self.seed:06d}"
+
+    def true_ego_from_cam(self, index: int) -> np.ndarray:
+        """The camera's actual mounting at frame ``index`` (calibration × body jitter)."""
+        return compose(self._body[index], self.camera.ego_from_cam)
+
+    def true_world_from_cam(self, index: int) -> np.ndarray:
+        return compose(self.frames[index].world_from_ego, self.true_ego_from_cam(index))
+
+    def render(self, index: int, with_ids: bool = False):
+        """Image (H, W, 3) uint8 RGB of frame ``index``; with ``with_ids`` also the id and ground-class images."""
+        boxes = [b for v in self.vehicles if (b := v.box_at(index)) is not None]
+        image, ids, classes = self.renderer.render(self.camera.K, self.true_world_from_cam(index), boxes, index, with_ids)
+        return (image, ids, classes) if with_ids else image
+
+    def vehicle_boxes(self, index: int):
+        """Moving and parked vehicles present at frame ``index`` (boxes in world coordinates)."""
+        moving = [b for v in self.vehicles if (b := v.box_at(index)) is not None]
+        return moving + [b for b in self.static_boxes if b.kind == "vehicle"]
+
+    # ------------------------------------------------------------------ labels
+    def world_from_cam_ground(self, index: int) -> np.ndarray:
+        """(4, 4) recorded cam-ground frame of ``index`` → world."""
+        return compose(self.frames[index].world_from_ego, ego_from_cam_ground(self.camera.ego_from_cam))
+
+    def label(self, index: int) -> LaneGraph:
+        """The ground-truth lane graph of frame ``index`` in its recorded cam-ground frame."""
+        ground_from_world = invert_rigid(self.world_from_cam_ground(index))
+        eye = self.frames[index].world_from_ego[:2, 3]
+        reach = float(np.hypot(max(abs(v) for v in self.config.grid.x_range_m), self.config.grid.z_range_m[1])) + 10.0
+        near = [i for i, lane in enumerate(self.network.lanes)
+                if np.min(np.linalg.norm(lane.centerline - eye, axis=1)) < reach]
+        remap = {old: new for new, old in enumerate(near)}
+        polylines, successors = [], []
+        for old in near:
+            pts = self.network.lanes[old].centerline
+            p3 = transform_points(ground_from_world, np.concatenate([pts, np.zeros((len(pts), 1))], axis=1))
+            polylines.append(p3[:, [0, 2]])
+            successors.append([remap[j] for j in self.network.lanes[old].successors if j in remap])
+        K, w = self.camera.K, self.camera.width
+        left = float(np.arctan((K[0, 2] + 0.5) / K[0, 0]))
+        right = float(np.arctan((w - 0.5 - K[0, 2]) / K[0, 0]))
+        region = ConvexRegion.from_grid(self.config.grid).intersect(ConvexRegion.field_of_view(left, right))
+        graph, _ = lanes_from_polylines(polylines, successors, region, self.config.min_lane_length_m,
+                                        sample_id=f"{self.name}/{index:06d}")
+        return graph
