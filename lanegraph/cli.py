@@ -17,13 +17,11 @@ from lanegraph.errors import InputError
 
 # Subcommands of DESIGN §5 that later releases fill in, with what each will do.
 _PLANNED = {
-    "synth": "generate procedural (or map-driven) driving sequences in the dataset format",
     "train": "train a model from a YAML config (resumable)",
     "eval": "evaluate a checkpoint on a dataset (M-F, Detect, C-F)",
     "predict": "run a checkpoint on a sequence, an image folder or a video with poses",
     "score": "score predicted lane graphs against ground truth (JSON Lines files)",
     "prepare": "prepare nuScenes or Argoverse 2 for training",
-    "bench": "benchmarks (speed, metrics, the paper's comparison)",
     "export": "export a checkpoint to ONNX",
 }
 
@@ -39,6 +37,39 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         "trained model arrives with the model.",
         file=sys.stderr,
     )
+    return 0
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from lanegraph.synth_dataset import contact_sheet, generate_dataset
+    from lanegraph.synthetic_world import SynthConfig
+
+    config = SynthConfig(width=args.width, height=args.height, duration_s=args.duration)
+    splits = generate_dataset(args.out, args.scenes, args.seed, config, args.val_fraction, progress=not args.quiet)
+    print(f"lanegraph synth: wrote {sum(len(v) for v in splits.values())} sequences to {args.out} "
+          f"({len(splits['train'])} train, {len(splits['val'])} val)", file=sys.stderr)
+    if args.preview:
+        from lanegraph.sequence_format import DiskSequence
+
+        contact_sheet([DiskSequence(f"{args.out}/{n}") for v in splits.values() for n in v][:6], args.preview)
+        print(f"lanegraph synth: contact sheet {args.preview}", file=sys.stderr)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import json
+
+    from lanegraph.benchmarks import bench_synth
+
+    if args.what == "synth":
+        result = bench_synth(args.sequences, args.frames, args.width, args.height)
+    else:
+        raise InputError(f"bench {args.what}: not available in lanegraph {__version__} yet")
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key}: {value}")
     return 0
 
 
@@ -62,6 +93,30 @@ def build_parser() -> argparse.ArgumentParser:
         "Run the main job on the built-in default and write its pictures and files."))
     demo.add_argument("--out", default="lanegraph-demo", help="output folder (default: %(default)s)")
     demo.set_defaults(func=_cmd_demo)
+
+    synth = sub.add_parser("synth", help="generate synthetic driving sequences in the dataset format",
+                           description="Render procedural driving sequences (road networks, traffic, a front camera) "
+                           "with exact lane-graph labels into a dataset folder (DESIGN 4.2). Re-running resumes.")
+    synth.add_argument("--out", required=True, help="output dataset folder")
+    synth.add_argument("--scenes", type=int, required=True, help="number of sequences")
+    synth.add_argument("--seed", type=int, default=0, help="seed of the first sequence (default: %(default)s)")
+    synth.add_argument("--width", type=int, default=800)
+    synth.add_argument("--height", type=int, default=448)
+    synth.add_argument("--duration", type=float, default=20.0, help="seconds per sequence (default: %(default)s)")
+    synth.add_argument("--val-fraction", type=float, default=0.25, help="share of sequences in the val split")
+    synth.add_argument("--preview", metavar="PNG", help="also write a contact sheet of a few labelled frames")
+    synth.add_argument("--quiet", action="store_true", help="no progress bar")
+    synth.set_defaults(func=_cmd_synth)
+
+    bench = sub.add_parser("bench", help="benchmarks (speed of the synthetic world, …)",
+                           description="Measure speed; --json prints one JSON object on stdout.")
+    bench.add_argument("what", choices=["synth", "score", "model", "paper"])
+    bench.add_argument("--json", action="store_true")
+    bench.add_argument("--sequences", type=int, default=2, help="synth: sequences to render")
+    bench.add_argument("--frames", type=int, default=241, help="synth: frames per sequence")
+    bench.add_argument("--width", type=int, default=800)
+    bench.add_argument("--height", type=int, default=448)
+    bench.set_defaults(func=_cmd_bench)
 
     for name, text in _PLANNED.items():
         p = sub.add_parser(name, help=f"{text} (not yet available)", description=text)

@@ -28,6 +28,7 @@ from lanegraph.lane_graph import LaneGraph
 from lanegraph.road_layouts import LAYOUTS, make_layout
 from lanegraph.scene_objects import place_static_objects, place_traffic
 from lanegraph.scene_renderer import LightStyle, SceneRenderer
+from lanegraph.sequence_format import FrameInfo
 from lanegraph.transforms import compose, invert_rigid, make_rigid, rotation_from_rpy, transform_points
 
 @dataclass(frozen=True)
@@ -49,14 +50,6 @@ class SynthConfig:
     @property
     def n_frames(self) -> int:
         return int(round(self.duration_s * self.rate_hz)) + 1
-
-
-@dataclass(frozen=True)
-class FrameInfo:
-    index: int
-    timestamp_s: float
-    world_from_ego: np.ndarray
-    keyframe: bool
 
 
 def _light(rng: np.random.Generator) -> LightStyle:
@@ -169,6 +162,10 @@ class SyntheticSequence:
         boxes = [b for v in self.vehicles if (b := v.box_at(index)) is not None]
         image, ids, classes = self.renderer.render(self.camera.K, self.true_world_from_cam(index), boxes, index, with_ids)
         return (image, ids, classes) if with_ids else image
+
+    def image(self, position: int) -> np.ndarray:
+        """Frame ``position`` as (H, W, 3) uint8 RGB (the :class:`~lanegraph.sequence_format.Sequence` interface)."""
+        return self.render(position)
 
     def vehicle_boxes(self, index: int):
         """Moving and parked vehicles present at frame ``index`` (boxes in world coordinates)."""
