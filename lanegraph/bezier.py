@@ -128,8 +128,11 @@ def _refine(points: np.ndarray, cp0: np.ndarray, t0: np.ndarray, pin_endpoints: 
     result = least_squares(residuals, x0, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12,
                            max_nfev=100)
     cp, _ = unpack(result.x)
-    # Keep the refinement only where it helps (it can't hurt at the optimum, but guard NaNs).
-    if not np.all(np.isfinite(cp)) or result.cost > 0.5 * np.sum(residuals(x0) ** 2) + 1e-15:
+    # Keep the refinement only where it helps, and never a curve that runs back on itself: on nearly
+    # straight pieces the inner control point is barely determined and may drift past an end.
+    chord = cp[-1] - cp[0]
+    backtracks = bool(np.any(np.diff(cp, axis=0) @ chord <= 0))
+    if not np.all(np.isfinite(cp)) or backtracks or result.cost > 0.5 * np.sum(residuals(x0) ** 2) + 1e-15:
         return cp0
     return cp
 

@@ -98,34 +98,31 @@ def paint_ground(
                 thickness = max(int(round(s.width_m / r)), 1)
                 cv2.polylines(classes, [px(s.polyline)], False, value, thickness, cv2.LINE_8, 4)
 
-    color = np.empty((h, w, 3), np.float32)
+    # Colours by class (a palette look-up), then one brightness field for all texture.
+    palette = np.zeros((256, 3), np.float32)
     for kind, value in GROUND_CLASSES.items():
-        if kind == "marking":
-            continue
-        color[classes == value] = getattr(style, kind)
-    # Large-scale mottling everywhere, stronger on grass; fine grain.
-    mottle = _tiled_noise(rng, (h, w), 40.0 / r / 10, style.asphalt_variation)
-    grain = _tiled_noise(rng, (h, w), 1.5, style.grain)
-    color += (mottle + grain)[..., None]
-    grass = classes == GROUND_CLASSES["grass"]
-    color[grass] += (_tiled_noise(rng, (h, w), 8.0, 12.0)[grass])[:, None] * np.array([0.6, 1.0, 0.4], np.float32)
+        if kind != "marking":
+            palette[value] = getattr(style, kind)
+    color = palette[classes]
+    shade = _tiled_noise(rng, (h, w), 40.0 / r / 10, style.asphalt_variation)
+    shade += _tiled_noise(rng, (h, w), 1.5, style.grain)
+    shade += _tiled_noise(rng, (h, w), 8.0, 12.0) * (classes == GROUND_CLASSES["grass"])
     area = (x1 - x0) * (y1 - y0) / 1e4
-    asphalt = classes == GROUND_CLASSES["asphalt"]
-    patch_mask = np.zeros((h, w), np.uint8)
+    wear = np.zeros((h, w), np.uint8)  # repaired patches (1) and cracks (2) of the asphalt
     for _ in range(int(style.patches * area)):
         c = rng.uniform([0, 0], [w, h])
         size = rng.uniform(1.0, 6.0, 2) / r
         box = cv2.boxPoints(((float(c[0]), float(c[1])), (float(size[0]), float(size[1])), float(rng.uniform(0, 90))))
-        cv2.fillConvexPoly(patch_mask, box.astype(np.int32), 1)
-    color[(patch_mask > 0) & asphalt] -= 12.0
-    crack_mask = np.zeros((h, w), np.uint8)
+        cv2.fillConvexPoly(wear, box.astype(np.int32), 1)
     for _ in range(int(style.cracks * area)):
         p = rng.uniform([0, 0], [w, h])
         pts = [p]
         for _ in range(int(rng.integers(3, 9))):
             pts.append(pts[-1] + rng.normal(0, 0.6 / r, 2))
-        cv2.polylines(crack_mask, [np.array(pts, np.int32)], False, 1, 1)
-    color[(crack_mask > 0) & asphalt] -= 25.0
+        cv2.polylines(wear, [np.array(pts, np.int32)], False, 2, 1)
+    darker = np.array([0.0, 12.0, 25.0], np.float32)[wear] * (classes == GROUND_CLASSES["asphalt"])
+    shade -= darker
+    color += shade[..., None]
 
     paint = np.zeros((h, w), np.uint8)
     for m in network.markings:

@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from lanegraph.bev_grid import BEVGrid
-from lanegraph.bezier import fit_bezier, polyline_length, resample_polyline
+from lanegraph.bezier import evaluate_bezier, fit_bezier, polyline_length, resample_polyline
 from lanegraph.lane_graph import LaneGraph
 
 _EPS = 1e-9
@@ -119,6 +119,33 @@ def _fitting_samples(points: np.ndarray, max_points: int = 40) -> np.ndarray:
     return resample_polyline(points, polyline_length(points) / (max_points - 1) * 1.0001)
 
 
+def _points_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Distance (N,) from each point (N, 2) to a polyline (M, 2) (nearest point on any segment)."""
+    a, b = line[:-1], line[1:]
+    ab = b - a
+    t = np.clip(((points[:, None, :] - a[None]) * ab[None]).sum(-1) / np.maximum((ab**2).sum(-1), 1e-12)[None], 0, 1)
+    nearest = a[None] + t[..., None] * ab[None]
+    return np.sqrt(((points[:, None, :] - nearest) ** 2).sum(-1)).min(axis=1)
+
+
+def _fit_chain(points: np.ndarray, pin_endpoints: bool, max_error_m: float, min_part_m: float, depth: int = 0
+               ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """[(polyline part, its control points)] covering ``points`` with fits within ``max_error_m``."""
+    cp = fit_bezier(_fitting_samples(points), 3, pin_endpoints)
+    length = polyline_length(points)
+    if depth >= 4 or length < 2 * min_part_m or len(points) < 4:
+        return [(points, cp)]
+    curve = evaluate_bezier(cp, int(np.clip(length / 0.5, 20, 120)))
+    coarse = _fitting_samples(points, 120)
+    err = max(_points_to_polyline(coarse, curve).max(), _points_to_polyline(curve, coarse).max())
+    if err <= max_error_m:
+        return [(points, cp)]
+    dense = resample_polyline(points, min(0.25, length / 8))
+    mid = len(dense) // 2
+    return (_fit_chain(dense[: mid + 1], pin_endpoints, max_error_m, min_part_m, depth + 1)
+            + _fit_chain(dense[mid:], pin_endpoints, max_error_m, min_part_m, depth + 1))
+
+
 def lanes_from_polylines(
     polylines: Sequence[np.ndarray],
     successors: Sequence[Sequence[int]],
@@ -126,6 +153,7 @@ def lanes_from_polylines(
     min_length_m: float = 0.0,
     pin_endpoints: bool = True,
     sample_id: str = "",
+    max_fit_error_m: float = 0.2,
 ) -> tuple[LaneGraph, np.ndarray]:
     """Clip, split and fit map lanes into the lane graph of one view.
 
@@ -137,6 +165,9 @@ def lanes_from_polylines(
         min_length_m: pieces shorter than this are dropped (STSU: 10 cells).
         pin_endpoints: fit Beziers through the pieces' exact end points (keeps connected lanes
             touching); otherwise a free least-squares fit.
+        max_fit_error_m: a piece whose quadratic fit strays farther than this from it (a
+            roundabout's half ring, an S-bend) is split in halves, recursively, into a chain of
+            connected lanes.
 
     Returns:
         The graph (with the clipped pieces as ``polylines``) and, per output lane, the index of the
@@ -144,31 +175,37 @@ def lanes_from_polylines(
     """
     if len(successors) != len(polylines):
         raise ValueError(f"successors: expected one list per polyline ({len(polylines)}), got {len(successors)}")
-    pieces: list[PolylinePiece] = []
+    parts: list[np.ndarray] = []  # output lanes' polylines
+    fits: list[np.ndarray] = []
     source: list[int] = []
+    edges: list[tuple[int, int]] = []
     first_piece: dict[int, int] = {}  # map lane → output lane starting at its true start
     last_piece: dict[int, int] = {}  # map lane → output lane ending at its true end
     for lane, poly in enumerate(polylines):
         for piece in clip_polyline(poly, region, min_length_m):
+            # A piece too bent for one quadratic curve becomes a chain of lanes.
+            chain = _fit_chain(piece.points, pin_endpoints, max_fit_error_m, max(min_length_m, 1.0))
+            for k, (pts, cp) in enumerate(chain):
+                if k:
+                    edges.append((len(parts) - 1, len(parts)))
+                parts.append(pts)
+                fits.append(cp)
+                source.append(lane)
             if piece.at_start:
-                first_piece[lane] = len(pieces)
+                first_piece[lane] = len(parts) - len(chain)
             if piece.at_end:
-                last_piece[lane] = len(pieces)
-            pieces.append(piece)
-            source.append(lane)
-    edges = [
+                last_piece[lane] = len(parts) - 1
+    edges += [
         (last_piece[i], first_piece[j])
         for i in range(len(polylines))
         if i in last_piece
         for j in successors[i]
         if j in first_piece
     ]
-    control_points = np.array([fit_bezier(_fitting_samples(pc.points), 3, pin_endpoints) for pc in pieces])
-    control_points = control_points.reshape(-1, 3, 2)
     graph = LaneGraph(
-        control_points,
+        np.array(fits).reshape(-1, 3, 2),
         edges=np.array(edges, dtype=np.int64).reshape(-1, 2),
         sample_id=sample_id,
-        polylines=[pc.points for pc in pieces],
+        polylines=parts,
     )
     return graph, np.array(source, dtype=np.int64)

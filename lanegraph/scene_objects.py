@@ -82,7 +82,8 @@ class MovingVehicle:
 
 def road_area(network: RoadNetwork, margin_m: float) -> Polygon:
     """Union of every lane's band (its width plus ``margin_m`` on each side)."""
-    bands = [LineString(l.centerline).buffer(l.width_m / 2 + margin_m, cap_style="flat", quad_segs=2)
+    # Simplified centerlines buffer far faster and differ by centimetres.
+    bands = [LineString(l.centerline).simplify(0.05).buffer(l.width_m / 2 + margin_m, cap_style="flat", quad_segs=2)
              for l in network.lanes]
     return unary_union(bands)
 

@@ -154,8 +154,9 @@ class SceneRenderer:
         top, horizon = np.array(light.sky_top, np.float32), np.array(light.sky_horizon, np.float32)
         t = np.clip(rows / 0.5, 0, 1) ** 0.7  # the canvas' middle row is the horizon
         self._sky = np.clip(top * (1 - t) + horizon * t, 0, 255).astype(np.uint8)[:, None, :].repeat(width, axis=1)
-        self._noise = [np.clip(rng.normal(0, light.noise_sigma, (height, width, 3)), -127, 127).astype(np.int16)
-                       for _ in range(4)]
+        noise = [rng.normal(0, light.noise_sigma, (height, width, 3)) for _ in range(4)]
+        # Split into positive and negative parts so that adding is two saturating uint8 operations.
+        self._noise = [(np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8)) for n in noise]
         self._rng = rng
 
     # ------------------------------------------------------------------ api
@@ -173,7 +174,7 @@ class SceneRenderer:
         ground_mask = self._draw_ground(image, K, cam_from_world, horizon)
         ids = classes = None
         if with_ids:
-            ids = np.where(ground_mask, GROUND_ID, SKY_ID).astype(np.int32)
+            ids = np.where(ground_mask > 0, GROUND_ID, SKY_ID).astype(np.int32)
             classes = self._ground_classes(K, cam_from_world, ground_mask)
         boxes = self._visible_boxes(eye, world_from_cam, list(dynamic_boxes))
         if self.light.sunny:
@@ -220,54 +221,65 @@ class SceneRenderer:
         return s * np.linalg.norm(rays[:, :2], axis=1)
 
     def _draw_ground(self, image: np.ndarray, K, cam_from_world, horizon) -> np.ndarray:
+        """Warp the ground raster below the horizon into ``image``; returns the ground mask (H, W) uint8."""
+        mask = self._below_horizon(horizon)
         vl, vr = self._horizon_rows(horizon)
         top = int(np.clip(np.floor(min(vl, vr)), 0, self.height))
+        if top >= self.height:
+            return mask
         dist = self._row_distances(K, cam_from_world)
-        level_of_row = np.zeros(self.height, int)
-        # Coarser levels where a pixel spans several texels along the view (d²/(f·h) > 2^L·r).
-        f = K[1, 1]
+        # Coarser levels where a pixel spans several texels along the view (footprint d²/(f·h)).
         h = max(np.linalg.inv(cam_from_world)[2, 3], 0.3)
-        footprint = dist**2 / (f * h) / self.texture.resolution_m
+        footprint = dist**2 / (K[1, 1] * h) / self.texture.resolution_m
+        level_of_row = np.zeros(self.height, int)
         for level in range(1, len(self.texture.levels)):
-            level_of_row[footprint > 1.5 * 2 ** (level - 1) * 2] = level
+            level_of_row[footprint > 3.0 * 2 ** (level - 1)] = level
+        ground = np.empty((self.height - top, self.width, 3), np.uint8)
         rows = np.arange(top, self.height)
-        if len(rows):
-            start = top
-            for v in list(rows[1:][np.diff(level_of_row[rows]) != 0]) + [self.height]:
-                level = int(level_of_row[start])
-                H = self._ground_homography(K, cam_from_world, level)
-                shift = np.array([[1.0, 0, 0], [0, 1.0, -start], [0, 0, 1.0]])
-                band = cv2.warpPerspective(
-                    self.texture.levels[level], shift @ H, (self.width, v - start), flags=cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE,
-                )
-                cv2.copyTo(band, self._below(horizon, start, v).astype(np.uint8), image[start:v])
-                start = v
-        # Haze towards the horizon.
-        fog = 1.0 - np.exp(-np.minimum(dist, 1e6) / self.light.fog_m)
-        hazy = np.nonzero((fog > 0.03) & (np.arange(self.height) >= top))[0]
-        if len(hazy):
-            a = fog[hazy].astype(np.float32)[:, None, None]
-            band = image[hazy].astype(np.float32)
-            haze = np.array(self.light.haze, np.float32)
-            mask = self._below_rows(horizon, hazy)[..., None]
-            image[hazy] = np.where(mask, band * (1 - a) + haze * a, band).astype(np.uint8)
-        mask = np.zeros((self.height, self.width), bool)
-        mask[top:] = self._below(horizon, top, self.height)
+        start = top
+        for v in list(rows[1:][np.diff(level_of_row[rows]) != 0]) + [self.height]:
+            level = int(level_of_row[start])
+            shift = np.array([[1.0, 0, 0], [0, 1.0, -start], [0, 0, 1.0]])
+            cv2.warpPerspective(self.texture.levels[level], shift @ self._ground_homography(K, cam_from_world, level),
+                                (self.width, v - start), ground[start - top: v - top], flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE)
+            start = v
+        # Haze: rows binned by their haze weight, each bin blended in one call.
+        fog = 1.0 - np.exp(-np.minimum(dist[top:], 1e6) / self.light.fog_m)
+        bins = np.minimum((fog * 12).astype(int), 11)
+        haze = np.empty((1, self.width, 3), np.uint8)
+        haze[:] = np.array(self.light.haze, np.uint8)
+        edges = np.nonzero(np.diff(bins))[0] + 1
+        for r0, r1 in zip(np.concatenate([[0], edges]), np.concatenate([edges, [len(bins)]])):
+            alpha = float(fog[r0:r1].mean())
+            if alpha > 0.03:
+                band = ground[r0:r1]
+                cv2.addWeighted(band, 1 - alpha, np.broadcast_to(haze, band.shape).copy(), alpha, 0.0, band)
+        cv2.copyTo(ground, mask[top:], image[top:])
         return mask
 
-    def _below(self, horizon, v0: int, v1: int) -> np.ndarray:
-        return self._below_rows(horizon, np.arange(v0, v1))
-
-    def _below_rows(self, horizon, rows: np.ndarray) -> np.ndarray:
-        u = np.arange(self.width, dtype=np.float64)
-        return (horizon[0] * u[None, :] + horizon[1] * rows[:, None] + horizon[2]) > 1e-4 * np.abs(horizon[1])
+    def _below_horizon(self, horizon) -> np.ndarray:
+        """(H, W) uint8 mask of pixels whose rays go down (the image rectangle clipped by the horizon)."""
+        w, h = self.width, self.height
+        rect = np.array([[-1.0, -1.0], [w + 1.0, -1.0], [w + 1.0, h + 1.0], [-1.0, h + 1.0]])
+        side = rect @ horizon[:2] + horizon[2]
+        poly = []
+        for k in range(4):
+            p, q, sp, sq = rect[k], rect[(k + 1) % 4], side[k], side[(k + 1) % 4]
+            if sp > 0:
+                poly.append(p)
+            if (sp > 0) != (sq > 0):
+                poly.append(p + (q - p) * (sp / (sp - sq)))
+        mask = np.zeros((h, w), np.uint8)
+        if len(poly) >= 3:
+            cv2.fillConvexPoly(mask, _to_cv(np.array(poly)), 1, cv2.LINE_8, _SHIFT)
+        return mask
 
     def _ground_classes(self, K, cam_from_world, ground_mask: np.ndarray) -> np.ndarray:
         H = self._ground_homography(K, cam_from_world, 0)
         classes = cv2.warpPerspective(self.texture.classes, H, (self.width, self.height), flags=cv2.INTER_NEAREST,
                                       borderMode=cv2.BORDER_CONSTANT, borderValue=GROUND_CLASSES["grass"])
-        classes[~ground_mask] = 255
+        classes[ground_mask == 0] = 255
         return classes
 
     # -------------------------------------------------------------- objects
@@ -368,25 +380,35 @@ class SceneRenderer:
         width = np.linalg.norm(b[:2] - a[:2])
         along = (b - a) / max(width, 1e-9)
         out = normal * 0.02
-        glass = self._shade(np.array([60.0, 75.0, 90.0]), normal, sun)
         if box.kind == "vehicle":
             h = box.z1_m - box.z0_m
             bands = [(box.z0_m + 0.58 * h, box.z0_m + 0.9 * h, 0.12 * width)]
             # A dark band for tyres and bumpers along the bottom.
-            quad = np.array([a + out, b + out, b + out, a + out])
-            quad[:2, 2], quad[2:, 2] = box.z0_m, box.z0_m + 0.3
-            self._fill(image, None, K, cam_from_world, quad, (25, 25, 28), 0)
+            self._fill_quads(image, K, cam_from_world, a + out, b + out, along, [(box.z0_m, box.z0_m + 0.3, 0.0)], (25, 25, 28))
         else:
             floor_h = (box.z1_m - box.z0_m) / max(box.windows, 1)
             bands = [(box.z0_m + k * floor_h + 0.35 * floor_h, box.z0_m + k * floor_h + 0.8 * floor_h, 0.6)
                      for k in range(box.windows)]
-        for z0, z1, inset in bands:
-            if width <= 2 * inset:
-                continue
-            quad = np.array([a + along * inset + out, b - along * inset + out, b - along * inset + out,
-                             a + along * inset + out])
-            quad[:2, 2], quad[2:, 2] = z0, z1
-            self._fill(image, None, K, cam_from_world, quad, glass, 0)
+        bands = [band for band in bands if width > 2 * band[2]]
+        if bands:
+            glass = self._shade(np.array([60.0, 75.0, 90.0]), normal, sun)
+            self._fill_quads(image, K, cam_from_world, a + out, b + out, along, bands, glass)
+
+    def _fill_quads(self, image, K, cam_from_world, a, b, along, bands, color) -> None:
+        """Fill the quads [a + inset·along, b − inset·along] × [z0, z1] for each band (z0, z1, inset), in one call."""
+        quads = np.empty((len(bands), 4, 3))
+        for q, (z0, z1, inset) in enumerate(bands):
+            p, r = a + along * inset, b - along * inset
+            quads[q] = [p, r, r, p]
+            quads[q, :2, 2], quads[q, 2:, 2] = z0, z1
+        cam = quads @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+        if cam[..., 2].min() >= NEAR_M:
+            uvw = cam @ K.T
+            polys = list(_to_cv(uvw[..., :2] / uvw[..., 2:3]))
+        else:
+            polys = [_to_cv(_project(K, c)) for c in (clip_near(q) for q in cam) if len(c) >= 3]
+        if polys:
+            cv2.fillPoly(image, polys, color, cv2.LINE_AA, _SHIFT)
 
     def _draw_shadows(self, image, K, cam_from_world, boxes: list[Box], ground_mask: np.ndarray) -> None:
         sun = self.light.sun_direction
@@ -403,7 +425,7 @@ class SceneRenderer:
                 cv2.fillPoly(mask, [_to_cv(_project(K, cam))], 1, cv2.LINE_AA, _SHIFT)
         if not mask.any():
             return
-        mask &= ground_mask.astype(np.uint8)
+        mask &= ground_mask
         dark = cv2.convertScaleAbs(image, alpha=1.0 - self.light.shadow_strength)
         cv2.copyTo(dark, mask, image)
 
@@ -415,7 +437,7 @@ class SceneRenderer:
         if light.blur_sigma > 0.05:
             image = cv2.GaussianBlur(image, (0, 0), light.blur_sigma)
         if light.noise_sigma > 0:
-            noisy = image.astype(np.int16)
-            noisy += self._noise[(frame * 3 + 1) % len(self._noise)]
-            image = np.clip(noisy, 0, 255).astype(np.uint8)
+            plus, minus = self._noise[(frame * 3 + 1) % len(self._noise)]
+            cv2.add(image, plus, image)
+            cv2.subtract(image, minus, image)
         return image

@@ -86,3 +86,13 @@ def test_resample_and_length():
     res = resample_polyline(line, 0.25)
     assert len(res) == 21
     np.testing.assert_allclose(np.linalg.norm(np.diff(res, axis=0), axis=1), 0.25)
+
+
+def test_fit_of_a_nearly_straight_piece_never_runs_back_past_its_ends():
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        z = np.linspace(50.0, 15.0, 70)
+        pts = np.stack([-10.4 + 0.3 * (50 - z) / 35 + rng.normal(0, 0.01, 70), z], axis=1)
+        cp = fit_bezier(pts, 3, pin_endpoints=True)
+        curve = evaluate_bezier(cp, 200)
+        assert curve[:, 1].max() <= 50.0 + 1e-6 and curve[:, 1].min() >= 15.0 - 1e-6

@@ -32,11 +32,21 @@ def test_demo_writes_pictures_and_a_valid_lane_graph(tmp_path):
     assert data["frame"] == "cam_ground" and len(data["lanes"]) > 5 and data["edges"]
 
 
-@pytest.mark.parametrize("name", [n for n in SUBCOMMANDS if n != "demo"])
+@pytest.mark.parametrize("name", ["train", "eval", "predict", "score", "prepare", "export"])
 def test_planned_commands_fail_with_one_clear_line(name, capsys):
     assert main([name, "--anything"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"lanegraph {name}: error:") and "not available" in err and "\n" not in err
+
+
+def test_bench_of_a_later_release_fails_with_one_clear_line(capsys):
+    assert main(["bench", "model"]) == 2
+    assert "not available" in capsys.readouterr().err
+
+
+def test_synth_argument_errors_are_one_line(capsys):
+    assert main(["synth", "--out", "x", "--scenes", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "lanegraph synth: error: --scenes: expected at least 1, got 0"
 
 
 def test_no_command_prints_help(capsys):

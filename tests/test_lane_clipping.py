@@ -80,3 +80,16 @@ def test_polyline_along_the_boundary_and_degenerate_input():
     assert len(graph) == 0 and len(source) == 0
     with pytest.raises(ValueError):
         lanes_from_polylines([_line((0, 5), (0, 6))], [], TARGET)
+
+
+def test_a_piece_too_bent_for_one_quadratic_becomes_a_chain():
+    a = np.radians(np.linspace(-90, 200, 120))
+    ring = np.stack([12 * np.cos(a), 25 + 12 * np.sin(a)], axis=1)  # most of a roundabout ring
+    graph, source = lanes_from_polylines([ring], [[]], TARGET, max_fit_error_m=0.2)
+    assert len(graph) >= 3 and set(source.tolist()) == {0}
+    # Consecutive parts are connected end to start, and each fit is close to the ring.
+    assert sorted(map(tuple, graph.edges.tolist())) == [(k, k + 1) for k in range(len(graph) - 1)]
+    radial = np.abs(np.linalg.norm(graph.sample_points(50) - [0, 25], axis=-1) - 12)
+    assert radial.max() < 0.25
+    np.testing.assert_allclose(graph.control_points[0, 0], ring[0], atol=1e-9)
+    np.testing.assert_allclose(graph.control_points[-1, -1], ring[-1], atol=1e-9)
