@@ -51,7 +51,10 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     if args.preview:
         from lanegraph.sequence_format import DiskSequence
 
-        contact_sheet([DiskSequence(f"{args.out}/{n}") for v in splits.values() for n in v][:6], args.preview)
+        from lanegraph.synth_dataset import evenly_spaced_picks
+
+        seqs = [DiskSequence(f"{args.out}/{n}") for v in splits.values() for n in v][:6]
+        contact_sheet(evenly_spaced_picks(seqs), args.preview)
         print(f"lanegraph synth: contact sheet {args.preview}", file=sys.stderr)
     return 0
 
@@ -63,6 +66,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.what == "synth":
         result = bench_synth(args.sequences, args.frames, args.width, args.height)
+    elif args.what == "synth-stats":
+        from lanegraph.atomic_files import atomic_write_text
+        from lanegraph.synthetic_stats import benchmark_stats, stats_markdown
+
+        result = benchmark_stats(args.split, args.limit)
+        if args.markdown:
+            command = f"lanegraph bench synth-stats --split {args.split}" + (f" --limit {args.limit}" if args.limit else "")
+            atomic_write_text(args.markdown, stats_markdown(result, command + f" --markdown {args.markdown}"))
+        if args.sheet:
+            from lanegraph.synth_dataset import contact_sheet, diverse_picks
+            from lanegraph.synthetic_benchmark import benchmark_sequences
+
+            seqs = [s.built for s in benchmark_sequences(args.split, 20)]
+            contact_sheet(diverse_picks(seqs), args.sheet, title=f"synthetic:{args.split}")
     else:
         raise InputError(f"bench {args.what}: not available in lanegraph {__version__} yet")
     if args.json:
@@ -110,12 +127,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks (speed of the synthetic world, …)",
                            description="Measure speed; --json prints one JSON object on stdout.")
-    bench.add_argument("what", choices=["synth", "score", "model", "paper"])
+    bench.add_argument("what", choices=["synth", "synth-stats", "score", "model", "paper"])
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--sequences", type=int, default=2, help="synth: sequences to render")
     bench.add_argument("--frames", type=int, default=241, help="synth: frames per sequence")
     bench.add_argument("--width", type=int, default=800)
     bench.add_argument("--height", type=int, default=448)
+    bench.add_argument("--split", default="val", help="synth-stats: benchmark split (default: %(default)s)")
+    bench.add_argument("--limit", type=int, help="synth-stats: only the first N sequences")
+    bench.add_argument("--markdown", metavar="FILE", help="synth-stats: also write the statistics as Markdown")
+    bench.add_argument("--sheet", metavar="PNG", help="synth-stats: also write a contact sheet of varied frames")
     bench.set_defaults(func=_cmd_bench)
 
     for name, text in _PLANNED.items():

@@ -105,7 +105,7 @@ def paint_ground(
             palette[value] = getattr(style, kind)
     color = palette[classes]
     shade = _tiled_noise(rng, (h, w), 40.0 / r / 10, style.asphalt_variation)
-    shade += _tiled_noise(rng, (h, w), 1.5, style.grain)
+    shade += _tiled_noise(rng, (h, w), 1.0, style.grain)
     shade += _tiled_noise(rng, (h, w), 8.0, 12.0) * (classes == GROUND_CLASSES["grass"])
     area = (x1 - x0) * (y1 - y0) / 1e4
     wear = np.zeros((h, w), np.uint8)  # repaired patches (1) and cracks (2) of the asphalt

@@ -25,7 +25,7 @@ def _lane_counts(rng: np.random.Generator, allow_one_way: bool = True) -> tuple[
 def _builder(rng: np.random.Generator, left_hand: bool) -> RoadNetworkBuilder:
     return RoadNetworkBuilder(
         left_hand=left_hand, rng=rng, sidewalk_m=float(rng.uniform(2.0, 4.5)),
-        marking_wear=(0.0, float(rng.uniform(0.2, 0.8))), missing_marking_p=float(rng.uniform(0.0, 0.15)),
+        marking_wear=(0.0, float(rng.uniform(0.1, 0.55))), missing_marking_p=float(rng.uniform(0.0, 0.15)),
         yellow_center=bool(rng.random() < 0.3),
     )
 
@@ -110,7 +110,12 @@ def corridor_layout(rng: np.random.Generator, left_hand: bool = False) -> RoadNe
     # Sections with their own lane counts; nodes between them are merges/splits.
     cuts = np.sort(rng.uniform(0.15, 0.85, size=int(rng.integers(1, 4))))
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
-    idx = [0] + [int(np.searchsorted(s, c * s[-1])) for c in cuts] + [len(line) - 1]
+    idx = [0]
+    for c in cuts:  # sections at least 40 m long
+        k = int(np.searchsorted(s, c * s[-1]))
+        if s[k] - s[idx[-1]] >= 40.0 and s[-1] - s[k] >= 40.0:
+            idx.append(k)
+    idx.append(len(line) - 1)
     one_way = rng.random() < 0.2
     lane_w = float(rng.uniform(3.0, 3.75))
     nodes = [b.add_node(line[k]) for k in idx]

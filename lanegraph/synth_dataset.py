@@ -54,7 +54,45 @@ def generate_dataset(
     return splits
 
 
-def contact_sheet(sequences: list, path: str | os.PathLike, frames_per_sequence: int = 1, title: str | None = None) -> None:
+def evenly_spaced_picks(sequences: list, frames_per_sequence: int = 1) -> list[tuple]:
+    """(sequence, keyframe position) pairs spread over each sequence."""
+    picks = []
+    for seq in sequences:
+        keys = [p for p, f in enumerate(seq.frames) if f.keyframe]
+        for k in np.linspace(0, len(keys) - 1, frames_per_sequence + 2)[1:-1]:
+            picks.append((seq, keys[int(round(k))]))
+    return picks
+
+
+def diverse_picks(sequences: list, n: int = 6) -> list[tuple]:
+    """Frames of synthetic sequences covering every layout, left-hand traffic and junctions ahead."""
+    from lanegraph.transforms import invert_rigid, transform_points
+
+    def junction_ahead(seq, pos) -> float:
+        centers = np.array(seq.network.junction_centers).reshape(-1, 2)
+        if not len(centers):
+            return np.inf
+        local = transform_points(invert_rigid(seq.world_from_cam_ground(pos)),
+                                 np.concatenate([centers, np.zeros((len(centers), 1))], axis=1))
+        ahead = (local[:, 2] > 12) & (local[:, 2] < 40) & (np.abs(local[:, 0]) < 15)
+        return float(local[ahead, 2].min()) if ahead.any() else np.inf
+
+    picks, wanted = [], ["grid", "roundabout", "corridor", "left", "grid", "roundabout"]
+    used = set()
+    for want in wanted[:n]:
+        for seq in sequences:
+            if seq.name in used or (want == "left" and not seq.left_hand) or (want != "left" and seq.layout != want):
+                continue
+            keys = [p for p, f in enumerate(seq.frames) if f.keyframe]
+            scored = sorted(keys, key=lambda p: junction_ahead(seq, p))
+            pos = scored[0] if want in ("grid", "roundabout") and np.isfinite(junction_ahead(seq, scored[0])) else keys[len(keys) // 2]
+            picks.append((seq, pos))
+            used.add(seq.name)
+            break
+    return picks
+
+
+def contact_sheet(picks: list[tuple], path: str | os.PathLike, title: str | None = None) -> None:
     """Rows of (camera image with the ground truth projected, the same image bare, BEV labels)."""
     import matplotlib
 
@@ -64,11 +102,6 @@ def contact_sheet(sequences: list, path: str | os.PathLike, frames_per_sequence:
     from lanegraph.bev_plot import plot_bev
     from lanegraph.image_overlay import draw_lane_graph
 
-    picks = []
-    for seq in sequences:
-        keys = [p for p, f in enumerate(seq.frames) if f.keyframe]
-        for k in np.linspace(0, len(keys) - 1, frames_per_sequence + 2)[1:-1]:
-            picks.append((seq, keys[int(round(k))]))
     fig, axes = plt.subplots(len(picks), 3, figsize=(17, 3.3 * len(picks)), dpi=80,
                              gridspec_kw={"width_ratios": [1.78, 1.78, 1.0]}, squeeze=False)
     for row, (seq, pos) in enumerate(picks):
@@ -76,8 +109,11 @@ def contact_sheet(sequences: list, path: str | os.PathLike, frames_per_sequence:
         graph = seq.label(pos)
         axes[row, 0].imshow(draw_lane_graph(image, graph, seq.camera, thickness=2))
         axes[row, 1].imshow(image)
-        name = getattr(seq, "layout", "")
-        axes[row, 0].set_title(f"{seq.name} frame {seq.frames[pos].index} {name}: ground truth projected", fontsize=9)
+        kind = getattr(seq, "layout", "")
+        if getattr(seq, "left_hand", False):
+            kind += ", left-hand traffic"
+        axes[row, 0].set_title(f"{seq.name} frame {seq.frames[pos].index} ({kind}): ground truth projected" if kind
+                               else f"{seq.name} frame {seq.frames[pos].index}: ground truth projected", fontsize=9)
         axes[row, 1].set_title("camera image", fontsize=9)
         for ax in axes[row, :2]:
             ax.axis("off")

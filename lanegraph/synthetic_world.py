@@ -67,7 +67,7 @@ def _light(rng: np.random.Generator) -> LightStyle:
         exposure=float(rng.uniform(0.8, 1.2)),
         exposure_drift=float(rng.uniform(0.0, 0.1)),
         noise_sigma=float(rng.uniform(1.0, 5.0)),
-        blur_sigma=float(rng.uniform(0.3, 1.0)),
+        blur_sigma=float(rng.uniform(0.3, 0.7)),
         shadow_strength=float(rng.uniform(0.3, 0.55)),
     )
 
@@ -76,8 +76,8 @@ def _ground_style(rng: np.random.Generator) -> GroundStyle:
     tone = rng.uniform(60.0, 120.0)
     return GroundStyle(
         asphalt=(tone, tone, tone * rng.uniform(1.0, 1.08)),
-        asphalt_variation=float(rng.uniform(5.0, 18.0)),
-        grain=float(rng.uniform(4.0, 10.0)),
+        asphalt_variation=float(rng.uniform(3.0, 9.0)),
+        grain=float(rng.uniform(4.0, 8.0)),
         sidewalk=tuple(np.array([160.0, 156.0, 150.0]) * rng.uniform(0.8, 1.1)),
         grass=tuple(np.array([80.0, 110.0, 55.0]) * rng.uniform(0.7, 1.2)),
         white=tuple(np.array([225.0, 225.0, 220.0]) * rng.uniform(0.85, 1.0)),
@@ -103,13 +103,20 @@ class SyntheticSequence:
 
     def __init__(self, seed: int, config: SynthConfig = SynthConfig()) -> None:
         self.seed, self.config = seed, config
-        rng = np.random.default_rng([seed, 7])
-        self.layout = str(rng.choice(config.layouts))
-        self.left_hand = bool(rng.random() < config.left_hand_p)
-        self.network = make_layout(self.layout, rng, self.left_hand)
         times = np.arange(config.n_frames) / config.rate_hz
         speed_range = (5.0, 15.0)
-        route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0)
+        for attempt in range(10):
+            # A layout without a long enough route is redrawn: deterministically, from the same seed.
+            rng = np.random.default_rng([seed, 7] if attempt == 0 else [seed, 7, attempt])
+            self.layout = str(rng.choice(config.layouts))
+            self.left_hand = bool(rng.random() < config.left_hand_p)
+            try:
+                self.network = make_layout(self.layout, rng, self.left_hand)
+                route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0)
+                break
+            except ValueError:
+                if attempt == 9:
+                    raise
         line = route_polyline(self.network, route)
         start = float(rng.uniform(0.0, 20.0))
         self.trajectory = drive(line, rng, config.duration_s, config.rate_hz, speed_range, float(rng.uniform(0.05, 0.3)), start)

@@ -103,3 +103,10 @@ def test_merge_and_split_connect_all_lanes():
     for lane in first:
         assert lane.successors  # both lanes go on
         assert all(net.lanes[c].successors == second for c in lane.successors)
+
+
+def test_many_seeds_build():
+    """Layouts never fail to build (regression: corridor sections once came out too short to trim)."""
+    for seed in range(60):
+        rng = np.random.default_rng([seed, 7])
+        make_layout(LAYOUTS[seed % 3], rng, bool(seed % 2))
