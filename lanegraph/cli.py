@@ -73,7 +73,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         result = benchmark_stats(args.split, args.limit)
         if args.markdown:
             command = f"lanegraph bench synth-stats --split {args.split}" + (f" --limit {args.limit}" if args.limit else "")
-            atomic_write_text(args.markdown, stats_markdown(result, command + f" --markdown {args.markdown}"))
+            command += f" --markdown {args.markdown}" + (f" --sheet {args.sheet}" if args.sheet else "")
+            atomic_write_text(args.markdown, stats_markdown(result, command))
         if args.sheet:
             from lanegraph.synth_dataset import contact_sheet, diverse_picks
             from lanegraph.synthetic_benchmark import benchmark_sequences

@@ -21,11 +21,18 @@ _STEP_M = 0.25
 
 def random_route(
     network: RoadNetwork, rng: np.random.Generator, min_length_m: float, start_lane: int | None = None,
-    tries: int = 200, avoid_junction_start: bool = True,
+    tries: int = 200, avoid_junction_start: bool = True, near: np.ndarray | None = None, near_radius_m: float = 120.0,
 ) -> list[int]:
-    """A random chain of successor lanes at least ``min_length_m`` long (raises if none is found)."""
+    """A random chain of successor lanes at least ``min_length_m`` long (raises if none is found).
+
+    With ``near`` the route starts within ``near_radius_m`` of that point when it can (e.g. inside
+    a town rather than on the roads leading out of it).
+    """
     lengths = [float(np.linalg.norm(np.diff(l.centerline, axis=0), axis=1).sum()) for l in network.lanes]
     candidates = [i for i, l in enumerate(network.lanes) if not (avoid_junction_start and l.in_junction)]
+    if near is not None:
+        close = [i for i in candidates if np.linalg.norm(network.lanes[i].centerline[-1] - near) < near_radius_m]
+        candidates = close or candidates
     best: list[int] = []
     for _ in range(tries):
         lane = start_lane if start_lane is not None else int(rng.choice(candidates))

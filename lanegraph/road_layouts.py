@@ -31,10 +31,10 @@ def _builder(rng: np.random.Generator, left_hand: bool) -> RoadNetworkBuilder:
 
 
 def grid_layout(rng: np.random.Generator, left_hand: bool = False) -> RoadNetwork:
-    """A city grid of 3×3 nodes, jittered and rotated, some streets removed (T junctions), one-ways."""
+    """A city grid of 4×4 nodes, jittered and rotated, some streets removed (T junctions), one-ways."""
     b = _builder(rng, left_hand)
-    nx, ny = 3, 3
-    spacing = rng.uniform(70.0, 120.0, size=2)
+    nx, ny = 4, 4
+    spacing = rng.uniform(55.0, 95.0, size=2)
     angle = rng.uniform(0, np.pi)
     rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
     ids = {}
@@ -46,8 +46,8 @@ def grid_layout(rng: np.random.Generator, left_hand: bool = False) -> RoadNetwor
     streets = [((i, j), (i + 1, j)) for i in range(nx - 1) for j in range(ny)]
     streets += [((i, j), (i, j + 1)) for i in range(nx) for j in range(ny - 1)]
     removed = set()
-    for s in rng.permutation(len(streets))[: int(rng.integers(0, 3))]:
-        if streets[s][0] != (1, 1) and streets[s][1] != (1, 1):  # keep the centre a 4-way junction
+    for s in rng.permutation(len(streets))[: int(rng.integers(0, 5))]:
+        if streets[s][0] != (1, 1) and streets[s][1] != (1, 1):  # keep one 4-way junction for sure
             removed.add(s)
     for k, (p, q) in enumerate(streets):
         if k in removed:
@@ -110,25 +110,42 @@ def corridor_layout(rng: np.random.Generator, left_hand: bool = False) -> RoadNe
     # Sections with their own lane counts; nodes between them are merges/splits.
     cuts = np.sort(rng.uniform(0.15, 0.85, size=int(rng.integers(1, 4))))
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
-    idx = [0]
-    for c in cuts:  # sections at least 40 m long
-        k = int(np.searchsorted(s, c * s[-1]))
-        if s[k] - s[idx[-1]] >= 40.0 and s[-1] - s[k] >= 40.0:
+    # Nodes along the corridor: lane-count changes ("cut") and T junctions with side roads ("tee").
+    marks = [(c * s[-1], "cut") for c in cuts]
+    pos = rng.uniform(60.0, 160.0)
+    while pos < s[-1] - 60.0:
+        if rng.random() < 0.75:
+            marks.append((pos, "tee"))
+        pos += rng.uniform(120.0, 220.0)
+    idx, kinds = [0], ["end"]
+    for arc, kind in sorted(marks):
+        k = int(np.searchsorted(s, arc))
+        if s[k] - s[idx[-1]] >= 40.0 and s[-1] - s[k] >= 40.0:  # sections at least 40 m long
             idx.append(k)
+            kinds.append(kind)
     idx.append(len(line) - 1)
+    kinds.append("end")
     one_way = rng.random() < 0.2
     lane_w = float(rng.uniform(3.0, 3.75))
     nodes = [b.add_node(line[k]) for k in idx]
     n_f = int(rng.integers(1, 4))
     n_b = 0 if one_way else int(rng.integers(1, 3))
     for k in range(len(idx) - 1):
-        if k > 0:  # change the lane count by one in one direction
+        if k > 0 and kinds[k] == "cut":  # change the lane count by one in one direction
             if rng.random() < 0.5 or one_way:
                 n_f = int(np.clip(n_f + rng.choice([-1, 1]), 1, 4))
             else:
                 n_b = int(np.clip(n_b + rng.choice([-1, 1]), 1, 3))
         b.add_road_polyline(nodes[k], nodes[k + 1], line[idx[k]: idx[k + 1] + 1], n_f, n_b, lane_w,
                             parking_m=2.2 if rng.random() < 0.25 else 0.0)
+    for k, kind in enumerate(kinds):
+        if kind != "tee":
+            continue
+        t = line[min(idx[k] + 2, len(line) - 1)] - line[max(idx[k] - 2, 0)]
+        heading = np.arctan2(t[1], t[0]) + rng.choice([-1, 1]) * rng.uniform(np.radians(65), np.radians(115))
+        far = b.add_node(line[idx[k]] + _OUTER_M * np.array([np.cos(heading), np.sin(heading)]))
+        n_side = int(rng.choice([1, 1, 2]))
+        b.add_road(nodes[k], far, n_side, n_side, lane_w)
     return b.build()
 
 

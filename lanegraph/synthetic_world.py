@@ -112,7 +112,9 @@ class SyntheticSequence:
             self.left_hand = bool(rng.random() < config.left_hand_p)
             try:
                 self.network = make_layout(self.layout, rng, self.left_hand)
-                route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0)
+                centers = np.array(self.network.junction_centers).reshape(-1, 2)
+                route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0,
+                                     near=centers.mean(axis=0) if len(centers) else None)
                 break
             except ValueError:
                 if attempt == 9:
