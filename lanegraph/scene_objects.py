@@ -42,6 +42,12 @@ class Box:
     kind: str
     group: int = -1
     windows: int = 0  # building floors / vehicle window band (0 = none)
+    ground_z_m: float = 0.0  # height of the ground it stands on (shadows fall there)
+
+    def lifted(self, dz: float) -> "Box":
+        """The same box standing on ground ``dz`` metres higher."""
+        return Box(self.footprint, self.z0_m + dz, self.z1_m + dz, self.color, self.kind, self.group, self.windows,
+                   self.ground_z_m + dz)
 
 
 def box_footprint(center, length: float, width: float, heading: float) -> np.ndarray:

@@ -21,6 +21,7 @@ import numpy as np
 
 from lanegraph.ground_texture import GROUND_CLASSES, GroundTexture
 from lanegraph.scene_objects import Box
+from lanegraph.terrain import Terrain
 
 NEAR_M = 0.15
 _SHIFT = 3
@@ -139,9 +140,10 @@ class SceneRenderer:
 
     def __init__(
         self, texture: GroundTexture, static_boxes: list[Box], light: LightStyle, width: int, height: int,
-        seed: int = 0, max_distance_m: float = 110.0,
+        seed: int = 0, max_distance_m: float = 110.0, terrain: Terrain = Terrain(),
     ) -> None:
         self.texture = texture
+        self.terrain = terrain
         self.static = static_boxes
         self.static_centers = np.array([b.footprint.mean(axis=0) for b in static_boxes]).reshape(-1, 2)
         self.static_radius = np.array([np.linalg.norm(b.footprint - b.footprint.mean(axis=0), axis=1).max()
@@ -184,9 +186,12 @@ class SceneRenderer:
         return image, ids, classes
 
     # --------------------------------------------------------------- ground
-    def _horizon(self, K: np.ndarray, cam_from_world: np.ndarray) -> np.ndarray:
-        """Horizon line l (3,) with l·(u, v, 1) > 0 below the horizon (towards the ground)."""
-        down_cam = cam_from_world[:3, :3] @ np.array([0.0, 0.0, -1.0])
+    def _horizon(self, K: np.ndarray, cam_from_world: np.ndarray, plane=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Horizon line l (3,) of the plane z = c + gx·x + gy·y (``plane`` = (c, gx, gy)), with
+        l·(u, v, 1) > 0 below it (towards the ground)."""
+        _, gx, gy = plane
+        normal = np.array([-gx, -gy, 1.0]) / np.sqrt(1 + gx * gx + gy * gy)
+        down_cam = cam_from_world[:3, :3] @ -normal
         # A pixel p looks down when down_cam · K⁻¹p > 0.
         return np.linalg.inv(K).T @ down_cam
 
@@ -204,46 +209,92 @@ class SceneRenderer:
         offset = int(np.clip(self.height - vh, 0, self.height))
         image[:] = self._sky[offset: offset + self.height]
 
-    def _ground_homography(self, K, cam_from_world, level: int) -> np.ndarray:
+    def _ground_homography(self, K, cam_from_world, level: int, plane=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Texel (col, row) of ``level`` → pixel, for ground on the plane z = c + gx·x + gy·y."""
+        c, gx, gy = plane
         rt = cam_from_world[:3]
-        h_cam_from_world_xy = np.stack([rt[:, 0], rt[:, 1], rt[:, 3]], axis=1)
+        h_cam_from_world_xy = np.stack([rt[:, 0] + gx * rt[:, 2], rt[:, 1] + gy * rt[:, 2], rt[:, 3] + c * rt[:, 2]], axis=1)
         return K @ h_cam_from_world_xy @ self.texture.world_from_texel(level)
 
-    def _row_distances(self, K, cam_from_world) -> np.ndarray:
-        """Ground distance (m) seen by each image row along the central column (inf above the horizon)."""
+    def _row_distances(self, K, cam_from_world, height_m: float | None = None) -> np.ndarray:
+        """Ground distance (m) seen by each image row along the central column (inf above the horizon),
+        for a level ground ``height_m`` below the camera (default: the camera's z)."""
         world_from_cam = np.linalg.inv(cam_from_world)
         v = np.arange(self.height, dtype=np.float64)
         pix = np.stack([np.full_like(v, self.width / 2), v, np.ones_like(v)], axis=1)
         rays = pix @ np.linalg.inv(K).T @ world_from_cam[:3, :3].T
-        h = world_from_cam[2, 3]
+        h = world_from_cam[2, 3] if height_m is None else height_m
         with np.errstate(divide="ignore", invalid="ignore"):
             s = np.where(rays[:, 2] < -1e-9, h / -rays[:, 2], np.inf)
         return s * np.linalg.norm(rays[:, :2], axis=1)
 
+    def _ground_bands(self, K, cam_from_world, horizon) -> tuple[list[tuple[int, int, int, tuple]], np.ndarray, np.ndarray]:
+        """Row bands of the ground [(row0, row1, pyramid level, plane)], the ground mask (H, W) uint8 and
+        the ground distance of each row (central column).
+
+        Flat ground is one plane, split where the pyramid level changes. Rolling terrain is split by
+        distance into bands, each drawn with the tangent plane of the terrain at its middle.
+        """
+        world_from_cam = np.linalg.inv(cam_from_world)
+        eye = world_from_cam[:3, 3]
+        height = max(eye[2] - float(self.terrain.height(eye[:2])), 0.3)
+        dist = self._row_distances(K, cam_from_world, height)
+        footprint = dist**2 / (K[1, 1] * height) / self.texture.resolution_m
+
+        def level_at(fp: float) -> int:
+            return int(np.clip(np.floor(np.log2(max(fp, 1e-9) / 3.0)) + 1, 0, len(self.texture.levels) - 1))
+
+        bands = []
+        if self.terrain.flat:
+            mask = self._below_horizon(horizon)
+            vl, vr = self._horizon_rows(horizon)
+            top = int(np.clip(np.floor(min(vl, vr)), 0, self.height))
+            levels = np.array([level_at(f) for f in footprint])
+            start = top
+            for v in list(np.arange(top + 1, self.height)[np.diff(levels[top:]) != 0]) + [self.height]:
+                if v > start:
+                    bands.append((start, int(v), int(levels[start]), (0.0, 0.0, 0.0)))
+                start = int(v)
+            return bands, mask, dist
+        forward = world_from_cam[:2, 2] / max(np.linalg.norm(world_from_cam[:2, 2]), 1e-9)
+        edges = [0.0, 3.0, 6.0, 10.0, 15.0, 21.0, 28.0, 37.0, 48.0, 62.0, 80.0, 105.0, 140.0, 200.0, 400.0]
+        mask = np.zeros((self.height, self.width), np.uint8)
+        below = self.height
+        for d0, d1 in zip(edges[:-1], edges[1:]):
+            mid = eye[:2] + forward * (d0 + d1) / 2
+            g = self.terrain.gradient(mid)
+            plane = (float(self.terrain.height(mid) - g @ mid), float(g[0]), float(g[1]))
+            far = eye[:2] + forward * d1
+            p = np.array([far[0], far[1], plane[0] + g @ far]) @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+            line = self._horizon(K, cam_from_world, plane)
+            vl, vr = self._horizon_rows(line)
+            v_far = (K @ p)[1] / p[2] if p[2] > 0.1 else -np.inf
+            top = int(np.clip(np.floor(max(v_far, min(vl, vr))), 0, self.height))
+            if d1 == edges[-1]:
+                top = int(np.clip(np.floor(min(vl, vr)), 0, self.height))
+            if top < below:
+                band_mask = self._below_horizon(line)
+                band_mask[:top] = 0
+                band_mask[below:] = 0
+                mask |= band_mask
+                fp = ((d0 + d1) / 2) ** 2 / (K[1, 1] * height) / self.texture.resolution_m
+                bands.append((top, below, level_at(fp), plane))
+                below = top
+        return bands, mask, dist
+
     def _draw_ground(self, image: np.ndarray, K, cam_from_world, horizon) -> np.ndarray:
         """Warp the ground raster below the horizon into ``image``; returns the ground mask (H, W) uint8."""
-        mask = self._below_horizon(horizon)
-        vl, vr = self._horizon_rows(horizon)
-        top = int(np.clip(np.floor(min(vl, vr)), 0, self.height))
-        if top >= self.height:
+        bands, mask, dist = self._ground_bands(K, cam_from_world, horizon)
+        self._bands = bands
+        if not bands:
             return mask
-        dist = self._row_distances(K, cam_from_world)
-        # Coarser levels where a pixel spans several texels along the view (footprint d²/(f·h)).
-        h = max(np.linalg.inv(cam_from_world)[2, 3], 0.3)
-        footprint = dist**2 / (K[1, 1] * h) / self.texture.resolution_m
-        level_of_row = np.zeros(self.height, int)
-        for level in range(1, len(self.texture.levels)):
-            level_of_row[footprint > 3.0 * 2 ** (level - 1)] = level
+        top = min(b[0] for b in bands)
         ground = np.empty((self.height - top, self.width, 3), np.uint8)
-        rows = np.arange(top, self.height)
-        start = top
-        for v in list(rows[1:][np.diff(level_of_row[rows]) != 0]) + [self.height]:
-            level = int(level_of_row[start])
-            shift = np.array([[1.0, 0, 0], [0, 1.0, -start], [0, 0, 1.0]])
-            cv2.warpPerspective(self.texture.levels[level], shift @ self._ground_homography(K, cam_from_world, level),
-                                (self.width, v - start), ground[start - top: v - top], flags=cv2.INTER_LINEAR,
+        for r0, r1, level, plane in bands:
+            shift = np.array([[1.0, 0, 0], [0, 1.0, -r0], [0, 0, 1.0]])
+            cv2.warpPerspective(self.texture.levels[level], shift @ self._ground_homography(K, cam_from_world, level, plane),
+                                (self.width, r1 - r0), ground[r0 - top: r1 - top], flags=cv2.INTER_LINEAR,
                                 borderMode=cv2.BORDER_REPLICATE)
-            start = v
         # Haze: rows binned by their haze weight, each bin blended in one call.
         fog = 1.0 - np.exp(-np.minimum(dist[top:], 1e6) / self.light.fog_m)
         bins = np.minimum((fog * 12).astype(int), 11)
@@ -276,9 +327,12 @@ class SceneRenderer:
         return mask
 
     def _ground_classes(self, K, cam_from_world, ground_mask: np.ndarray) -> np.ndarray:
-        H = self._ground_homography(K, cam_from_world, 0)
-        classes = cv2.warpPerspective(self.texture.classes, H, (self.width, self.height), flags=cv2.INTER_NEAREST,
-                                      borderMode=cv2.BORDER_CONSTANT, borderValue=GROUND_CLASSES["grass"])
+        classes = np.full((self.height, self.width), GROUND_CLASSES["grass"], np.uint8)
+        for r0, r1, _, plane in self._bands:
+            shift = np.array([[1.0, 0, 0], [0, 1.0, -r0], [0, 0, 1.0]])
+            cv2.warpPerspective(self.texture.classes, shift @ self._ground_homography(K, cam_from_world, 0, plane),
+                                (self.width, r1 - r0), classes[r0:r1], flags=cv2.INTER_NEAREST,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=GROUND_CLASSES["grass"])
         classes[ground_mask == 0] = 255
         return classes
 
@@ -417,9 +471,10 @@ class SceneRenderer:
         shift_per_m = -sun[:2] / sun[2]  # ground displacement of a point's shadow per metre of height
         mask = np.zeros((self.height, self.width), np.uint8)
         for box in boxes:
-            pts = np.concatenate([box.footprint + shift_per_m * box.z0_m, box.footprint + shift_per_m * box.z1_m])
+            pts = np.concatenate([box.footprint + shift_per_m * (box.z0_m - box.ground_z_m),
+                                  box.footprint + shift_per_m * (box.z1_m - box.ground_z_m)])
             hull = cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
-            ground = np.concatenate([hull, np.zeros((len(hull), 1))], axis=1)
+            ground = np.concatenate([hull, np.full((len(hull), 1), box.ground_z_m)], axis=1)
             cam = clip_near(ground @ cam_from_world[:3, :3].T + cam_from_world[:3, 3])
             if len(cam) >= 3:
                 cv2.fillPoly(mask, [_to_cv(_project(K, cam))], 1, cv2.LINE_AA, _SHIFT)

@@ -57,7 +57,7 @@ def sequence_stats(seq, keyframe_step: int = 4, window_s: float = 2.0, frame_ste
             at_junction = False
         area = rasterize_lane_areas(graph, grid) > 0
         pts = centers[area]
-        world = transform_points(world_from_ground, np.stack([pts[:, 0], np.zeros(len(pts)), pts[:, 1]], axis=1))
+        world = seq.ground_points_world(pos, pts)
         ref_seen = _seen(seq, pos, world, ids_cache) if len(pts) else np.zeros(0, bool)
         past = ref_seen.copy()
         future = ref_seen.copy()

@@ -29,6 +29,7 @@ from lanegraph.road_layouts import LAYOUTS, make_layout
 from lanegraph.scene_objects import place_static_objects, place_traffic
 from lanegraph.scene_renderer import LightStyle, SceneRenderer
 from lanegraph.sequence_format import FrameInfo
+from lanegraph.terrain import Terrain
 from lanegraph.transforms import compose, invert_rigid, make_rigid, rotation_from_rpy, transform_points
 
 @dataclass(frozen=True)
@@ -45,6 +46,8 @@ class SynthConfig:
     texture_resolution_m: float = 0.1
     vehicles: int = 14
     min_lane_length_m: float = 2.5  # STSU: lines shorter than 10 cells are dropped
+    slope_share: float = 0.3  # share of sequences on rolling terrain (gentle slopes)
+    max_grade_range: tuple[float, float] = (0.015, 0.05)
     grid: BEVGrid = field(default=TARGET_GRID)
 
     @property
@@ -124,9 +127,15 @@ class SyntheticSequence:
         self.trajectory = drive(line, rng, config.duration_s, config.rate_hz, speed_range, float(rng.uniform(0.05, 0.3)), start)
         self.route = route
         self.camera = _camera_mount(rng, config)
+        # Gentle slopes from a separate stream, so that they change nothing else about the sequence.
+        slope_rng = np.random.default_rng([seed, 11])
+        self.terrain = Terrain()
+        if slope_rng.random() < config.slope_share:
+            self.terrain = Terrain.with_grade(float(slope_rng.uniform(*config.max_grade_range)),
+                                              float(slope_rng.uniform(250.0, 600.0)),
+                                              float(slope_rng.uniform(0, 2 * np.pi)), float(slope_rng.uniform(0, 2 * np.pi)))
         self.frames = [
-            FrameInfo(i, float(times[i]), make_rigid(rotation_from_rpy(0, 0, self.trajectory.headings[i]),
-                                                     np.array([*self.trajectory.positions[i], 0.0])),
+            FrameInfo(i, float(times[i]), self._pose_on_terrain(self.trajectory.positions[i], self.trajectory.headings[i]),
                       i % config.keyframe_every == 0)
             for i in range(config.n_frames)
         ]
@@ -146,10 +155,20 @@ class SyntheticSequence:
                                                  building_density=float(rng.uniform(0.3, 0.9)),
                                                  tree_density=float(rng.uniform(0.2, 0.8)),
                                                  parked_share=float(rng.uniform(0.2, 0.8)))
+        self.static_boxes = [b.lifted(float(self.terrain.height(b.footprint.mean(axis=0)))) for b in self.static_boxes]
         self.vehicles = place_traffic(self.network, rng, times, route, self.trajectory.arc_m, line, center, radius,
                                       n_vehicles=config.vehicles, leader_p=0.6)
         self.renderer = SceneRenderer(self.texture, self.static_boxes, _light(rng), config.width, config.height,
-                                      seed=int(rng.integers(2**31)))
+                                      seed=int(rng.integers(2**31)), terrain=self.terrain)
+
+    def _pose_on_terrain(self, xy: np.ndarray, heading: float) -> np.ndarray:
+        """world_from_ego of a car at ``xy`` heading ``heading``, standing on the terrain (pitch, roll, height)."""
+        g = self.terrain.gradient(xy)
+        forward = np.array([np.cos(heading), np.sin(heading)])
+        left = np.array([-np.sin(heading), np.cos(heading)])
+        pitch = -np.arctan(g @ forward)  # nose up when climbing (positive pitch is nose down)
+        roll = np.arctan(g @ left)  # left side up when the ground rises to the left
+        return make_rigid(rotation_from_rpy(roll, pitch, heading), np.array([xy[0], xy[1], float(self.terrain.height(xy))]))
 
     # ------------------------------------------------------------------ frames
     def __len__(self) -> int:
@@ -168,7 +187,7 @@ class SyntheticSequence:
 
     def render(self, index: int, with_ids: bool = False):
         """Image (H, W, 3) uint8 RGB of frame ``index``; with ``with_ids`` also the id and ground-class images."""
-        boxes = [b for v in self.vehicles if (b := v.box_at(index)) is not None]
+        boxes = self.moving_boxes(index)
         image, ids, classes = self.renderer.render(self.camera.K, self.true_world_from_cam(index), boxes, index, with_ids)
         return (image, ids, classes) if with_ids else image
 
@@ -176,10 +195,24 @@ class SyntheticSequence:
         """Frame ``position`` as (H, W, 3) uint8 RGB (the :class:`~lanegraph.sequence_format.Sequence` interface)."""
         return self.render(position)
 
-    def vehicle_boxes(self, index: int):
-        """Moving and parked vehicles present at frame ``index`` (boxes in world coordinates)."""
-        moving = [b for v in self.vehicles if (b := v.box_at(index)) is not None]
-        return moving + [b for b in self.static_boxes if b.kind == "vehicle"]
+    def moving_boxes(self, index: int):
+        """Boxes (world coordinates, on the terrain) of the moving vehicles present at frame ``index``."""
+        boxes = [b for v in self.vehicles if (b := v.box_at(index)) is not None]
+        return [b.lifted(float(self.terrain.height(b.footprint.mean(axis=0)))) for b in boxes]
+
+    def ground_points_world(self, index: int, points_xz: np.ndarray) -> np.ndarray:
+        """World points (N, 3) on the terrain below BEV points (N, 2) of frame ``index``'s cam-ground frame.
+
+        (Labels are the terrain's lanes seen from above in the cam-ground frame; this inverts that.)
+        """
+        world_from_ground = self.world_from_cam_ground(index)
+        xz = np.asarray(points_xz, dtype=np.float64)
+        y = np.zeros(len(xz))  # cam-ground y points down
+        for _ in range(4):
+            world = transform_points(world_from_ground, np.stack([xz[:, 0], y, xz[:, 1]], axis=1))
+            dz = self.terrain.height(world[:, :2]) - world[:, 2]
+            y = y - dz / max(-world_from_ground[2, 1], 1e-6)
+        return transform_points(world_from_ground, np.stack([xz[:, 0], y, xz[:, 1]], axis=1))
 
     # ------------------------------------------------------------------ labels
     def world_from_cam_ground(self, index: int) -> np.ndarray:
@@ -197,7 +230,7 @@ class SyntheticSequence:
         polylines, successors = [], []
         for old in near:
             pts = self.network.lanes[old].centerline
-            p3 = transform_points(ground_from_world, np.concatenate([pts, np.zeros((len(pts), 1))], axis=1))
+            p3 = transform_points(ground_from_world, np.concatenate([pts, self.terrain.height(pts)[:, None]], axis=1))
             polylines.append(p3[:, [0, 2]])
             successors.append([remap[j] for j in self.network.lanes[old].successors if j in remap])
         K, w = self.camera.K, self.camera.width

@@ -43,8 +43,7 @@ def _first_hit(origin: np.ndarray, target: np.ndarray, boxes) -> int | None:
 def _projected_labels(seq, pos):
     graph = seq.label(pos)
     pts = graph.sample_points(60).reshape(-1, 2)
-    ground = np.stack([pts[:, 0], np.zeros(len(pts)), pts[:, 1]], axis=1)
-    world = transform_points(seq.world_from_cam_ground(pos), ground)
+    world = seq.ground_points_world(pos, pts)  # on the terrain (flat or rolling)
     world_from_cam = seq.true_world_from_cam(pos)  # the real camera, jitter included
     cam = transform_points(invert_rigid(world_from_cam), world)
     uvw = cam @ seq.camera.K.T
@@ -65,7 +64,7 @@ def test_ground_truth_projects_onto_road_and_vehicles_hide_it():
             world, uv, eye = _projected_labels(seq, pos)
             if not len(world):
                 continue
-            moving = [b for v in seq.vehicles if (b := v.box_at(pos)) is not None]
+            moving = seq.moving_boxes(pos)
             boxes = seq.renderer._visible_boxes(eye, seq.true_world_from_cam(pos), moving)  # everything drawn
             hits = [_first_hit(eye, w, boxes) for w in world]
             free = np.array([h is None for h in hits])
@@ -136,3 +135,23 @@ def test_left_hand_traffic_sequences_exist_and_drive_on_the_left():
     oncoming = graph.control_points[:, -1, 1] < graph.control_points[:, 0, 1]
     if oncoming.any() and (~oncoming).any():
         assert graph.control_points[oncoming, :, 0].mean() > graph.control_points[~oncoming, :, 0].mean()
+
+
+def test_gentle_slopes_keep_labels_on_the_road():
+    cfg = SynthConfig(slope_share=1.0, duration_s=8.0)
+    seq = SyntheticSequence(3, cfg)
+    assert 0.015 <= seq.terrain.max_grade <= 0.05
+    heights = np.array([f.world_from_ego[2, 3] for f in seq.frames])
+    pitches = np.array([np.degrees(np.arcsin(-f.world_from_ego[2, 0])) for f in seq.frames])
+    assert np.ptp(heights) > 0.05 and np.abs(pitches).max() > 0.2 and np.abs(pitches).max() < 3.0
+    on_road = total = 0
+    for pos in range(0, len(seq), 24):
+        image, ids, classes = seq.render(pos, with_ids=True)
+        world, uv, eye = _projected_labels(seq, pos)
+        boxes = seq.renderer._visible_boxes(eye, seq.true_world_from_cam(pos), seq.moving_boxes(pos))
+        free = np.array([_first_hit(eye, w, boxes) is None for w in world])
+        at_ids, at_cls = ids[uv[:, 1], uv[:, 0]], classes[uv[:, 1], uv[:, 0]]
+        total += int(free.sum())
+        on_road += int(((at_ids[free] == GROUND_ID) & np.isin(at_cls[free], list(ROAD))).sum())
+    print(f"slopes: on road {on_road}/{total}")
+    assert total > 200 and on_road / total > 0.95
