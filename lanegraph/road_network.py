@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lanegraph.bezier import evaluate_bezier, polyline_length, resample_polyline
+from lanegraph.bezier import evaluate_bezier, resample_polyline
 
 SPACING_M = 0.5  # centerline sample spacing
 
@@ -262,7 +262,6 @@ class RoadNetworkBuilder:
                     trims.append(0.0)
             ref = trim_polyline(road.reference, trims[0], trims[1])
             side = self._side()
-            start_ids, end_ids = [], []
             fwd_ids, bwd_ids = [], []
             for k in range(road.n_forward):
                 line = offset_polyline(ref, -side * (k + 0.5) * road.lane_width_m)
@@ -469,26 +468,10 @@ class RoadNetworkBuilder:
             ring_ids.append(len(lanes) - 1)
         for k, rid in enumerate(ring_ids):
             lanes[rid].successors.append(ring_ids[(k + 1) % len(ring_ids)])
-        for k, (angle, kind, e) in enumerate(events):
-            ring_start = ring_ids[k]  # segment starting at this break point
-            ring_end = ring_ids[k - 1]  # segment ending at it
-            if kind == "entry":
-                src = e.incoming[-1]
-                line = lanes[src].centerline
-                target = lanes[ring_start].centerline
-                curve = hermite_curve(line[-1], _heading(line, True), target[0], _heading(target, False))
-                lanes.append(Lane(curve, lane_w, [ring_start], True))
-                lanes[src].successors.append(len(lanes) - 1)
-            else:
-                dst = e.outgoing[-1]
-                line = lanes[dst].centerline
-                source = lanes[ring_end].centerline
-                curve = hermite_curve(source[-1], _heading(source, True), line[0], _heading(line, False))
-                lanes.append(Lane(curve, lane_w, [dst], True))
-                lanes[ring_end].successors.append(len(lanes) - 1)
-        # Paint the ring's outer edge dashed where arms join, solid elsewhere: one dashed circle is enough.
+        for k, (_, kind, e) in enumerate(events):
+            if kind == "entry":  # into the ring segment starting at this break point
+                self._connect(e.incoming[-1], ring_ids[k], lanes)
+            else:  # out of the ring segment ending at it
+                self._connect(ring_ids[k - 1], e.outgoing[-1], lanes)
+        # The island's edge line.
         self._paint(arc_polyline(center, inner + 0.4, 0, 2 * np.pi), "solid", "white", markings, 0.15)
-
-
-def route_length(network: RoadNetwork, route: list[int]) -> float:
-    return float(sum(polyline_length(network.lanes[i].centerline) for i in route))

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from lanegraph.bezier import (
-    bernstein_basis, chord_length_parameters, evaluate_bezier, fit_bezier, polyline_length, resample_polyline,
+    bernstein_basis, evaluate_bezier, fit_bezier, polyline_length, resample_polyline,
 )
 
 

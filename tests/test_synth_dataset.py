@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from lanegraph.bev_grid import TARGET_GRID, BEVGrid
+from lanegraph.bev_grid import TARGET_GRID
 from lanegraph.sequence_format import DiskSequence, open_split, read_dataset_index
 from lanegraph.synth_dataset import generate_dataset, split_names
 from lanegraph.synthetic_world import SynthConfig
