@@ -151,10 +151,11 @@ tree hides it (from the renderer's object-id image, with the frame's true camera
 def _conclusion(s: dict) -> str:
     gain_past = s["seen_within_past_2s"] - s["seen_by_reference"]
     gain_future = s["seen_within_future_2s"] - s["seen_by_reference"]
-    more = "future" if gain_future > gain_past else "past"
+    if abs(gain_future - gain_past) < 0.01:
+        who = "past and future frames about equally"
+    else:
+        who = "future frames more" if gain_future > gain_past else "past frames more"
     return (f"Frames within ±2 s see {100 * (s['seen_within_2s'] - s['seen_by_reference']):.1f} points more of the "
             f"labelled area than the reference frame alone (past frames add {100 * gain_past:.1f}, future frames "
-            f"{100 * gain_future:.1f}): what one frame misses behind traffic, at the edges of its view or too far "
-            f"away, others see — {more} frames most, as the car drives "
-            f"{'towards' if more == 'future' else 'away from'} the labelled area. This is the room video leaves "
-            "for a model that aggregates frames.")
+            f"{100 * gain_future:.1f}; {who}): what one frame misses behind traffic, at the edges of its view or "
+            "too far away, others see. This is the room video leaves for a model that aggregates frames.")
