@@ -53,3 +53,44 @@ def bench_synth(sequences: int = 2, frames: int = 241, width: int = 800, height:
         "frames": n_frames,
         "size": [width, height],
     }
+
+
+def random_lane_graphs(n: int, lanes: int = 10, seed: int = 0, noise_m: float = 0.8) -> tuple[list, list]:
+    """n ground-truth graphs of ``lanes`` random lanes with chained edges, and noisy predictions of them."""
+    import numpy as np
+
+    from lanegraph.lane_graph import LaneGraph
+
+    rng = np.random.default_rng(seed)
+    gts, preds = [], []
+    for k in range(n):
+        start = np.stack([rng.uniform(-20, 20, lanes), rng.uniform(2, 20, lanes)], axis=1)
+        end = start + np.stack([rng.uniform(-10, 10, lanes), rng.uniform(15, 30, lanes)], axis=1)
+        mid = (start + end) / 2 + rng.normal(0, 2, (lanes, 2))
+        cp = np.stack([start, mid, end], axis=1)
+        edges = np.stack([np.arange(lanes - 1), np.arange(1, lanes)], axis=1)
+        gts.append(LaneGraph(cp, edges=edges, sample_id=f"bench/{k:06d}"))
+        q = lanes + int(rng.integers(-2, 3))
+        idx = rng.integers(0, lanes, q)
+        pcp = cp[idx] + rng.normal(0, noise_m, (q, 3, 2))
+        pairs = np.stack(np.meshgrid(np.arange(q), np.arange(q), indexing="ij"), -1).reshape(-1, 2)
+        preds.append(LaneGraph(pcp, rng.uniform(0, 1, q), pairs, rng.uniform(0, 1, len(pairs)), sample_id=f"bench/{k:06d}"))
+    return gts, preds
+
+
+def bench_score(samples: int = 1000, lanes: int = 10) -> dict:
+    """Samples per second of :class:`~lanegraph.stsu_metrics.STSUMetrics` on one core (all pairs scored)."""
+    _one_core()
+    from lanegraph.stsu_metrics import STSUMetrics
+
+    gts, preds = random_lane_graphs(samples, lanes)
+    metrics = STSUMetrics()
+    for g, p in zip(gts[:20], preds[:20]):  # warm-up
+        metrics.update(p, g)
+    metrics = STSUMetrics()
+    t0 = time.perf_counter()
+    for g, p in zip(gts, preds):
+        metrics.update(p, g)
+    result = metrics.compute()
+    elapsed = time.perf_counter() - t0
+    return {"samples_per_s": samples / elapsed, "samples": samples, "lanes_per_sample": lanes, "M-F": result["M-F"]}

@@ -20,7 +20,6 @@ _PLANNED = {
     "train": "train a model from a YAML config (resumable)",
     "eval": "evaluate a checkpoint on a dataset (M-F, Detect, C-F)",
     "predict": "run a checkpoint on a sequence, an image folder or a video with poses",
-    "score": "score predicted lane graphs against ground truth (JSON Lines files)",
     "prepare": "prepare nuScenes or Argoverse 2 for training",
     "export": "export a checkpoint to ONNX",
 }
@@ -59,6 +58,26 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_score(args: argparse.Namespace) -> int:
+    import json
+
+    from lanegraph.lane_graph_files import read_lane_graphs
+    from lanegraph.stsu_metrics import score_graphs
+
+    result = score_graphs(read_lane_graphs(args.gt), read_lane_graphs(args.pred), args.exist_thresh, args.assoc_thresh,
+                          args.gt, args.pred)
+    if result["missing_predictions"]:
+        print(f"lanegraph score: {result['missing_predictions']} ground-truth sample(s) have no prediction in "
+              f"{args.pred}; scored as predicting nothing", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
+            print(f"{key:>15}: {100 * result[key]:6.2f} %")
+        print(f"{'samples':>15}: {result['samples']}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     import json
 
@@ -66,6 +85,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     if args.what == "synth":
         result = bench_synth(args.sequences, args.frames, args.width, args.height)
+    elif args.what == "score":
+        from lanegraph.benchmarks import bench_score
+
+        result = bench_score()
     elif args.what == "synth-stats":
         from lanegraph.atomic_files import atomic_write_text
         from lanegraph.synthetic_stats import benchmark_stats, stats_markdown
@@ -125,6 +148,16 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--preview", metavar="PNG", help="also write a contact sheet of a few labelled frames")
     synth.add_argument("--quiet", action="store_true", help="no progress bar")
     synth.set_defaults(func=_cmd_synth)
+
+    score = sub.add_parser("score", help="score predicted lane graphs against ground truth (M-F, Detect, C-F)",
+                           description="STSU's metrics (DESIGN 6) over two lane-graph files (JSON or JSON Lines), "
+                           "matched by sample_id. A GT sample missing from PRED counts as an empty prediction.")
+    score.add_argument("--gt", required=True, help="ground-truth lane graphs (.jsonl or .json)")
+    score.add_argument("--pred", required=True, help="predicted lane graphs (.jsonl or .json)")
+    score.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    score.add_argument("--exist-thresh", type=float, default=0.3, help="keep lanes with existence above this")
+    score.add_argument("--assoc-thresh", type=float, default=0.4, help="edges with probability above this count")
+    score.set_defaults(func=_cmd_score)
 
     bench = sub.add_parser("bench", help="benchmarks (speed of the synthetic world, …)",
                            description="Measure speed; --json prints one JSON object on stdout.")

@@ -32,7 +32,7 @@ def test_demo_writes_pictures_and_a_valid_lane_graph(tmp_path):
     assert data["frame"] == "cam_ground" and len(data["lanes"]) > 5 and data["edges"]
 
 
-@pytest.mark.parametrize("name", ["train", "eval", "predict", "score", "prepare", "export"])
+@pytest.mark.parametrize("name", ["train", "eval", "predict", "prepare", "export"])
 def test_planned_commands_fail_with_one_clear_line(name, capsys):
     assert main([name, "--anything"]) == 2
     err = capsys.readouterr().err.strip()
@@ -40,7 +40,7 @@ def test_planned_commands_fail_with_one_clear_line(name, capsys):
 
 
 def test_bench_of_a_later_release_fails_with_one_clear_line(capsys):
-    assert main(["bench", "model"]) == 2
+    assert main(["bench", "paper"]) == 2
     assert "not available" in capsys.readouterr().err
 
 
