@@ -72,8 +72,9 @@ def _cmd_score(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
+        print(f"{'':>15}  {'STSU':>8}  {'strict':>8}")
         for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
-            print(f"{key:>15}: {100 * result[key]:6.2f} %")
+            print(f"{key:>15}: {100 * result[key]:6.2f} %  {100 * result['strict'][key]:6.2f} %")
         print(f"{'samples':>15}: {result['samples']}")
     return 0
 

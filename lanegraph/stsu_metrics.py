@@ -132,8 +132,10 @@ class STSUMetrics:
 
 def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float = 0.3, assoc_thresh: float = 0.4,
                  gt_source: str = "GT", pred_source: str = "PRED") -> dict:
-    """Metrics over matched samples: a GT sample missing from ``pred`` counts as predicting nothing;
-    a predicted sample absent from ``gt`` (or any duplicate sample id) is an error."""
+    """STSU's metrics (and the strict variant under ``"strict"``) over samples matched by id.
+
+    A GT sample missing from ``pred`` counts as predicting nothing; a predicted sample absent from
+    ``gt`` (or any duplicate sample id) is an error."""
     from lanegraph.errors import InputError
 
     by_id: dict[str, LaneGraph] = {}
@@ -150,7 +152,10 @@ def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float
     if extra:
         raise InputError(f"{pred_source}: sample_id {extra[0]!r} is not in {gt_source}" +
                          (f" (and {len(extra) - 1} more)" if len(extra) > 1 else ""))
+    from lanegraph.strict_metrics import StrictMetrics
+
     metrics = STSUMetrics(exist_thresh, assoc_thresh)
+    strict = StrictMetrics(exist_thresh, assoc_thresh)
     missing = 0
     for g in gt:
         p = by_id.get(g.sample_id)
@@ -158,6 +163,8 @@ def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float
             missing += 1
             p = LaneGraph.empty(g.sample_id)
         metrics.update(p, g)
+        strict.update(p, g)
     out = metrics.compute()
     out["missing_predictions"] = missing
+    out["strict"] = strict.compute()
     return out
