@@ -1,0 +1,127 @@
+"""Ours: early temporal aggregation in BEV (DESIGN §1–2), for any number of frames at any offsets.
+
+Per frame: image encoder → ground warp into the reference frame's FOV grid (with its visibility
+mask) → a residual block. Over frames: element-wise max (or mean) of the visible cells. Then a BEV
+CNN (max-pool + residual stages), a DETR transformer with learnt queries and a 2-D sine positional
+embedding, and the shared lane heads. The same weights serve one frame or many.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from lanegraph.bev_grid import TARGET_GRID, BEVGrid
+from lanegraph.bev_warp import VisibilityLimits, warp_to_bev
+from lanegraph.image_encoder import ImageEncoder
+from lanegraph.lane_graph import LaneGraph
+from lanegraph.lane_heads import LaneHeads
+from lanegraph.lane_transformer import LaneTransformer
+from lanegraph.positional_encoding import sine_embedding_2d
+
+
+class ResidualBlock(nn.Module):
+    def __init__(self, channels: int, stride: int = 1, out_channels: int | None = None) -> None:
+        super().__init__()
+        out = out_channels or channels
+        self.body = nn.Sequential(
+            nn.Conv2d(channels, out, 3, stride, 1, bias=False), nn.BatchNorm2d(out), nn.ReLU(),
+            nn.Conv2d(out, out, 3, 1, 1, bias=False), nn.BatchNorm2d(out))
+        self.skip = (nn.Identity() if stride == 1 and out == channels
+                     else nn.Sequential(nn.Conv2d(channels, out, 1, stride, bias=False), nn.BatchNorm2d(out)))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.relu(self.body(x) + self.skip(x))
+
+
+def default_model_fov_grid(resolution_m: float = 0.5) -> BEVGrid:
+    """The model's warp grid: the target area plus 10 m to the sides and beyond, down to z = 0."""
+    return BEVGrid((-35.0, 35.0), (0.0, 60.0), resolution_m)
+
+
+class TemporalBEVModel(nn.Module):
+    """Frames → lane graph of the reference frame.
+
+    forward(images (B, T, 3, H, W) float in [0, 1], K (B, T, 3, 3), cam_from_ref_ground (B, T, 4, 4),
+    frame_mask (B, T) bool or None) → heads of the last decoder layer (see
+    :class:`~lanegraph.lane_heads.LaneHeads`) plus ``aux``: the heads of the earlier layers, and
+    ``bev_visibility`` (B, 1, Y, X): how many frames saw each cell.
+    """
+
+    def __init__(
+        self, image_size: tuple[int, int] = (800, 448), backbone: str = "resnet18", weights: str = "none",
+        feature_channels: int = 128, output_stride: int = 8, fov_grid: BEVGrid | None = None,
+        aggregation: str = "max", d_model: int = 256, n_heads: int = 4, ffn_dim: int = 512, n_encoder: int = 4,
+        n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1, bev_downsample: int = 4,
+        visibility: VisibilityLimits = VisibilityLimits(min_depth_m=0.5, min_depression_deg=1.0, max_range_m=70.0),
+    ) -> None:
+        super().__init__()
+        if aggregation not in ("max", "mean"):
+            raise ValueError(f"aggregation: expected 'max' or 'mean', got {aggregation!r}")
+        if bev_downsample not in (1, 2, 4, 8):
+            raise ValueError(f"bev_downsample: expected 1, 2, 4 or 8, got {bev_downsample}")
+        self.image_size = tuple(image_size)
+        self.fov_grid = fov_grid or default_model_fov_grid()
+        self.aggregation = aggregation
+        self.visibility = visibility
+        self.encoder = ImageEncoder(backbone, weights, feature_channels, output_stride)
+        self.frame_block = ResidualBlock(feature_channels)
+        stages: list[nn.Module] = []
+        c = feature_channels
+        for _ in range({1: 0, 2: 1, 4: 2, 8: 3}[bev_downsample]):
+            stages += [nn.MaxPool2d(2, ceil_mode=True), ResidualBlock(c, out_channels=min(2 * c, d_model))]
+            c = min(2 * c, d_model)
+        self.bev_cnn = nn.Sequential(*stages, nn.Conv2d(c, d_model, 1))
+        self.transformer = LaneTransformer(d_model, n_heads, ffn_dim, n_encoder, n_decoder, n_queries, dropout)
+        self.heads = LaneHeads(d_model)
+
+    def aggregate(self, bev: torch.Tensor, mask: torch.Tensor, frame_mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """bev (B, T, C, Y, X), mask (B, T, 1, Y, X) → (B, C, Y, X) over the frames that saw each cell, and the count."""
+        if frame_mask is not None:
+            mask = mask * frame_mask[:, :, None, None, None].to(mask.dtype)
+        count = mask.sum(dim=1)  # (B, 1, Y, X)
+        if self.aggregation == "max":
+            neg = torch.finfo(bev.dtype).min
+            out = torch.where(mask > 0, bev, torch.full_like(bev, neg)).amax(dim=1)
+            out = torch.where(count > 0, out, torch.zeros_like(out))
+        else:
+            out = (bev * mask).sum(dim=1) / count.clamp_min(1.0)
+        return out, count
+
+    def forward(self, images: torch.Tensor, K: torch.Tensor, cam_from_ref_ground: torch.Tensor,
+                frame_mask: torch.Tensor | None = None) -> dict:
+        b, t = images.shape[:2]
+        if images.shape[-1] != self.image_size[0] or images.shape[-2] != self.image_size[1]:
+            raise ValueError(f"images: the model expects {self.image_size[0]}x{self.image_size[1]}, got "
+                             f"{images.shape[-1]}x{images.shape[-2]}")
+        if images.dtype == torch.uint8:
+            images = images.float() / 255.0
+        feats = self.encoder(images.flatten(0, 1))  # (B·T, C, H/s, W/s)
+        bev, mask = warp_to_bev(feats, K.flatten(0, 1).to(feats.dtype), self.image_size,
+                                cam_from_ref_ground.flatten(0, 1).to(feats.dtype), self.fov_grid, self.visibility)
+        bev = self.frame_block(bev) * mask  # (B·T, C, Y, X), zero where unseen
+        bev, count = self.aggregate(bev.unflatten(0, (b, t)), mask.unflatten(0, (b, t)), frame_mask)
+        x = self.bev_cnn(bev)  # (B, D, y, x)
+        d, y, xw = x.shape[1:]
+        pos = sine_embedding_2d(y, xw, d, device=x.device).flatten(1).T[None].expand(b, -1, -1)  # (B, y·x, D)
+        hs = self.transformer(x.flatten(2).transpose(1, 2), pos)  # (L, B, Q, D)
+        outs = [self.heads(h) for h in hs]
+        return {**outs[-1], "aux": outs[:-1], "bev_visibility": count}
+
+
+def outputs_to_lane_graphs(outputs: dict, grid: BEVGrid = TARGET_GRID, sample_ids: list[str] | None = None) -> list[LaneGraph]:
+    """Model outputs (batch) → one LaneGraph per sample: every query with its existence probability
+    and every ordered pair of queries with its edge probability (metres, cam-ground BEV)."""
+    prob = outputs["existence_logits"].softmax(-1)[..., 0].detach().cpu().double().numpy()  # (B, Q)
+    cp = outputs["control_points"].detach().cpu().double().numpy()  # (B, Q, 3, 2) normalised
+    edges = outputs["edge_logits"].sigmoid().detach().cpu().double().numpy()  # (B, Q, Q)
+    graphs = []
+    import numpy as np
+
+    for k in range(prob.shape[0]):
+        q = prob.shape[1]
+        ii, jj = np.meshgrid(np.arange(q), np.arange(q), indexing="ij")
+        graphs.append(LaneGraph(grid.metric_from_normalized(cp[k]), prob[k], np.stack([ii.ravel(), jj.ravel()], 1),
+                                edges[k].ravel(), sample_id=sample_ids[k] if sample_ids else ""))
+    return graphs

@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+import torch
+
+from lanegraph.bev_grid import BEVGrid
+from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.synthetic_benchmark import LazySyntheticSequence
+from lanegraph.synthetic_world import SynthConfig
+from lanegraph.temporal_bev_model import TemporalBEVModel, outputs_to_lane_graphs
+
+CFG = SynthConfig(width=160, height=96, duration_s=6.0)
+
+
+def tiny_model(**kw):
+    torch.manual_seed(0)
+    args = dict(image_size=(160, 96), backbone="resnet18", feature_channels=16, output_stride=8,
+                fov_grid=BEVGrid((-36.0, 36.0), (0.0, 60.0), 2.0), d_model=32, n_heads=2, ffn_dim=64, n_encoder=1,
+                n_decoder=2, n_queries=10, bev_downsample=2)
+    args.update(kw)
+    return TemporalBEVModel(**args)
+
+
+def batch(past, future, n=2):
+    ds = LaneGraphDataset([LazySyntheticSequence(21, CFG)], FrameSampling(past, future, spacing_s=1.0))
+    return collate_samples([ds[6 + k] for k in range(n)])
+
+
+@pytest.mark.parametrize("past, future", [(0, 0), (0, 1), (2, 2)])
+def test_any_number_of_frames_gives_the_documented_shapes(past, future):
+    model = tiny_model().eval()
+    b = batch(past, future)
+    t = 1 + past + future
+    assert b["images"].shape[:2] == (2, t)
+    with torch.no_grad():
+        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
+    assert out["existence_logits"].shape == (2, 10, 3)
+    assert out["control_points"].shape == (2, 10, 3, 2)
+    assert out["assoc_features"].shape == (2, 10, 128)
+    assert out["edge_logits"].shape == (2, 10, 10)
+    assert len(out["aux"]) == 1 and out["aux"][0]["control_points"].shape == (2, 10, 3, 2)
+    assert out["bev_visibility"].shape == (2, 1, 30, 36) and out["bev_visibility"].max() <= t
+    assert (out["control_points"] > 0).all() and (out["control_points"] < 1).all()
+
+
+def test_gradients_reach_the_backbone():
+    model = tiny_model().train()
+    b = batch(1, 1, n=1)
+    out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
+    (out["control_points"].sum() + out["edge_logits"].sum() + out["existence_logits"].sum()).backward()
+    first = next(model.encoder.backbone.stem.parameters())
+    assert first.grad is not None and first.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("aggregation", ["max", "mean"])
+def test_a_padded_frame_changes_nothing(aggregation):
+    model = tiny_model(aggregation=aggregation).eval()
+    b = batch(0, 1, n=1)
+    with torch.no_grad():
+        one = model(b["images"][:, :1], b["K"][:, :1], b["cam_from_ref_ground"][:, :1])
+        padded = model(b["images"], b["K"], b["cam_from_ref_ground"], torch.tensor([[True, False]]))
+        both = model(b["images"], b["K"], b["cam_from_ref_ground"])
+    torch.testing.assert_close(one["control_points"], padded["control_points"])
+    assert not torch.allclose(one["control_points"], both["control_points"])
+
+
+def test_outputs_become_lane_graphs_in_metres():
+    model = tiny_model().eval()
+    b = batch(0, 0, n=2)
+    with torch.no_grad():
+        graphs = outputs_to_lane_graphs(model(b["images"], b["K"], b["cam_from_ref_ground"]), sample_ids=b["sample_id"])
+    assert [g.sample_id for g in graphs] == b["sample_id"]
+    g = graphs[0]
+    assert len(g) == 10 and len(g.edges) == 100
+    assert (g.control_points[..., 0] >= -25).all() and (g.control_points[..., 0] <= 25).all()
+    assert ((g.scores >= 0) & (g.scores <= 1)).all()
+
+
+def test_wrong_image_size_is_refused():
+    model = tiny_model()
+    with pytest.raises(ValueError, match="expects 160x96"):
+        model(torch.zeros(1, 1, 3, 64, 64), torch.eye(3)[None, None], torch.eye(4)[None, None])
