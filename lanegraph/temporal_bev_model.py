@@ -8,6 +8,7 @@ embedding, and the shared lane heads. The same weights serve one frame or many.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -117,8 +118,6 @@ def outputs_to_lane_graphs(outputs: dict, grid: BEVGrid = TARGET_GRID, sample_id
     cp = outputs["control_points"].detach().cpu().double().numpy()  # (B, Q, 3, 2) normalised
     edges = outputs["edge_logits"].sigmoid().detach().cpu().double().numpy()  # (B, Q, Q)
     graphs = []
-    import numpy as np
-
     for k in range(prob.shape[0]):
         q = prob.shape[1]
         ii, jj = np.meshgrid(np.arange(q), np.arange(q), indexing="ij")

@@ -1,0 +1,85 @@
+"""The training losses of every model: named, unweighted terms; the weights are applied outside.
+
+Terms (DESIGN §6, STSU's): ``class`` (3-way cross-entropy, no-object weight 0.3), ``control_l1``
+(control points), ``chamfer`` (50 sampled points of both curves), ``endpoints`` (L1 on the curves'
+end points), ``assoc`` (edge BCE among matched queries, positive weight 3) and ``end_to_start``
+(connected ends pulled together, unconnected ones pushed beyond 0.05). Everything is in the
+normalised BEV of the target grid.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from lanegraph.bev_grid import TARGET_GRID, BEVGrid
+from lanegraph.bezier import evaluate_bezier
+from lanegraph.lane_matcher import LaneMatcher
+
+DEFAULT_LOSS_WEIGHTS = {"class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0,
+                        "end_to_start": 1.0}
+
+
+def normalize_targets(control_points_m: torch.Tensor, grid: BEVGrid = TARGET_GRID) -> torch.Tensor:
+    """Metric (x, z) control points (..., 2) → STSU's normalised (x_n, y_n)."""
+    (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
+    return torch.stack([(control_points_m[..., 0] - x0) / (x1 - x0), (z1 - control_points_m[..., 1]) / (z1 - z0)], -1)
+
+
+class LaneGraphLoss:
+    """__call__(outputs of one decoder layer, targets: list of dicts with ``control_points`` (G, 3, 2)
+    metres and ``adjacency`` (G, G) bool) → dict of named scalar losses (unweighted)."""
+
+    def __init__(self, no_object_weight: float = 0.3, assoc_pos_weight: float = 3.0, push_margin: float = 0.05,
+                 grid: BEVGrid = TARGET_GRID, matcher: LaneMatcher | None = None) -> None:
+        self.no_object_weight, self.assoc_pos_weight, self.push_margin = no_object_weight, assoc_pos_weight, push_margin
+        self.grid = grid
+        self.matcher = matcher or LaneMatcher()
+
+    def __call__(self, outputs: dict, control_points: list[torch.Tensor], adjacency: list[torch.Tensor]) -> dict:
+        cp = outputs["control_points"]  # (B, Q, 3, 2)
+        logits = outputs["existence_logits"]  # (B, Q, 3)
+        b, q = cp.shape[:2]
+        targets = [normalize_targets(t.to(cp.dtype), self.grid) for t in control_points]
+        matches = self.matcher(cp, logits, targets)
+        classes = torch.ones(b, q, dtype=torch.long, device=cp.device)  # no-object
+        for k, (qi, _) in enumerate(matches):
+            classes[k, qi] = 0
+        weight = torch.tensor([1.0, self.no_object_weight, 1.0], device=cp.device, dtype=cp.dtype)
+        losses = {"class": F.cross_entropy(logits.flatten(0, 1), classes.flatten(), weight=weight)}
+        pred = torch.cat([cp[k, qi] for k, (qi, _) in enumerate(matches)])  # (M, 3, 2)
+        tgt = torch.cat([targets[k][gi] for k, (_, gi) in enumerate(matches)])
+        zero = cp.sum() * 0.0
+        if len(pred):
+            losses["control_l1"] = (pred - tgt).abs().sum((-1, -2)).mean()
+            ps, ts = evaluate_bezier(pred, 50), evaluate_bezier(tgt, 50)  # (M, 50, 2)
+            d = torch.cdist(ps, ts, compute_mode="donot_use_mm_for_euclid_dist")
+            losses["chamfer"] = (d.min(2).values.mean(1) + d.min(1).values.mean(1)).mean() / 2
+            losses["endpoints"] = (pred[:, [0, 2]] - tgt[:, [0, 2]]).abs().sum((-1, -2)).mean()
+        else:
+            losses["control_l1"] = losses["chamfer"] = losses["endpoints"] = zero
+        assoc_terms, pull_terms = [], []
+        for k, (qi, gi) in enumerate(matches):
+            if len(qi) == 0:
+                continue
+            adj = adjacency[k].to(cp.device)[gi][:, gi].to(cp.dtype)  # (M, M) GT edges among matched queries
+            edge = outputs["edge_logits"][k][qi][:, qi]
+            assoc_terms.append(F.binary_cross_entropy_with_logits(
+                edge, adj, pos_weight=torch.tensor(self.assoc_pos_weight, device=cp.device, dtype=cp.dtype)))
+            ends, starts = cp[k, qi, 2], cp[k, qi, 0]
+            dist = torch.cdist(ends, starts)  # (M, M): end of i to start of j
+            off_diag = 1.0 - torch.eye(len(qi), device=cp.device, dtype=cp.dtype)
+            pull = (dist * adj).sum() / adj.sum().clamp_min(1.0)
+            push = (F.relu(self.push_margin - dist) * (1 - adj) * off_diag).sum() / ((1 - adj) * off_diag).sum().clamp_min(1.0)
+            pull_terms.append(pull + push)
+        losses["assoc"] = torch.stack(assoc_terms).mean() if assoc_terms else zero
+        losses["end_to_start"] = torch.stack(pull_terms).mean() if pull_terms else zero
+        return losses
+
+
+def weighted_total(losses: dict, weights: dict = DEFAULT_LOSS_WEIGHTS) -> torch.Tensor:
+    """Σ weight × loss over the named terms (unknown names are an error, missing ones count 0)."""
+    unknown = set(weights) - set(losses)
+    if unknown:
+        raise KeyError(f"loss weights for unknown terms: {sorted(unknown)}")
+    return sum(weights[k] * losses[k] for k in weights)
