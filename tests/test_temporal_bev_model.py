@@ -78,3 +78,34 @@ def test_wrong_image_size_is_refused():
     model = tiny_model()
     with pytest.raises(ValueError, match="expects 160x96"):
         model(torch.zeros(1, 1, 3, 64, 64), torch.eye(3)[None, None], torch.eye(4)[None, None])
+
+
+def test_overfits_four_synthetic_samples():
+    """The whole chain — data, warp, aggregation, transformer, heads, matcher, losses, metrics — can learn."""
+    from lanegraph.lane_graph import LaneGraph
+    from lanegraph.lane_losses import LaneGraphLoss, weighted_total
+    from lanegraph.stsu_metrics import STSUMetrics
+
+    torch.manual_seed(0)
+    ds = LaneGraphDataset([LazySyntheticSequence(21, CFG)], FrameSampling(0, 0))
+    b = collate_samples([ds[k] for k in (2, 5, 8, 11)])
+    model = tiny_model(feature_channels=32, fov_grid=BEVGrid((-36.0, 36.0), (0.0, 60.0), 1.0), d_model=64,
+                       n_heads=4, ffn_dim=128, n_queries=16, bev_downsample=4, dropout=0.0)
+    opt = torch.optim.AdamW(model.parameters(), lr=5e-4, weight_decay=1e-4)
+    crit = LaneGraphLoss()
+    for _ in range(80):
+        model.train()
+        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
+        loss = sum(weighted_total(crit(o, b["control_points"], b["adjacency"])) for o in [out] + out["aux"])
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+    model.eval()
+    with torch.no_grad():
+        graphs = outputs_to_lane_graphs(model(b["images"], b["K"], b["cam_from_ref_ground"]))
+    metrics = STSUMetrics()
+    for g, cp, adj in zip(graphs, b["control_points"], b["adjacency"]):
+        metrics.update(g, LaneGraph(cp.double().numpy(), edges=torch.nonzero(adj).numpy()))
+    result = metrics.compute()
+    assert result["M-F"] >= 0.9 and result["Detect"] >= 0.9, result
