@@ -24,7 +24,7 @@ from scipy.optimize import linear_sum_assignment
 
 from lanegraph.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.lane_graph import LaneGraph
-from lanegraph.stsu_metrics import _BASIS, N_POINTS, THRESHOLDS
+from lanegraph.stsu_metrics import _BASIS, N_POINTS, THRESHOLDS, summarize
 
 
 def _nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,23 +86,6 @@ class StrictMetrics:
         self.c_fn += len(gt_edges - found)
 
     def compute(self) -> dict:
-        p = self.tp / (self.tp + self.fp + 1e-4)
-        r = self.tp / (self.tp + self.fn + 1e-4)
-        mp, mr = float(p.mean()), float(r.mean())
-        cp = self.c_tp / (self.c_tp + self.c_fp + 1e-4)
-        cr = self.c_tp / (self.c_tp + self.c_fn + 1e-4)
-        return {
-            "M-F": 2 * mp * mr / (mp + mr + 0.001),
-            "Detect": self.matched / (self.gt_lanes + 0.001),
-            "C-F": 2 * cp * cr / (cp + cr + 0.001),
-            "mean_precision": mp,
-            "mean_recall": mr,
-            "C-P": cp,
-            "C-R": cr,
-            "thresholds": THRESHOLDS.tolist(),
-            "precision_at": p.tolist(),
-            "recall_at": r.tolist(),
-            "samples": self.samples,
-            "gt_lanes": self.gt_lanes,
-            "gate": self.gate,
-        }
+        out = summarize(self.tp, self.fp, self.fn, self.matched, self.gt_lanes, self.c_tp, self.c_fp, self.c_fn,
+                        self.samples)
+        return {**out, "gate": self.gate}

@@ -109,25 +109,32 @@ class STSUMetrics:
 
     def compute(self) -> dict:
         """The metrics as fractions (keys of DESIGN §5) plus per-threshold precision and recall."""
-        p = self.tp / (self.tp + self.fp + 1e-4)
-        r = self.tp / (self.tp + self.fn + 1e-4)
-        mp, mr = float(p.mean()), float(r.mean())
-        cp = self.c_tp / (self.c_tp + self.c_fp + 1e-4)
-        cr = self.c_tp / (self.c_tp + self.c_fn + 1e-4)
-        return {
-            "M-F": 2 * mp * mr / (mp + mr + 0.001),
-            "Detect": self.detected / (self.gt_lanes + 0.001),
-            "C-F": 2 * cp * cr / (cp + cr + 0.001),
-            "mean_precision": mp,
-            "mean_recall": mr,
-            "C-P": cp,
-            "C-R": cr,
-            "thresholds": THRESHOLDS.tolist(),
-            "precision_at": p.tolist(),
-            "recall_at": r.tolist(),
-            "samples": self.samples,
-            "gt_lanes": self.gt_lanes,
-        }
+        return summarize(self.tp, self.fp, self.fn, self.detected, self.gt_lanes, self.c_tp, self.c_fp, self.c_fn,
+                         self.samples)
+
+
+def summarize(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, detected: int, gt_lanes: int, c_tp: int, c_fp: int,
+              c_fn: int, samples: int) -> dict:
+    """Counters → M-F, Detect, C-F and their parts (the formulas of DESIGN §6, shared by both variants)."""
+    p = tp / (tp + fp + 1e-4)
+    r = tp / (tp + fn + 1e-4)
+    mp, mr = float(p.mean()), float(r.mean())
+    cp = c_tp / (c_tp + c_fp + 1e-4)
+    cr = c_tp / (c_tp + c_fn + 1e-4)
+    return {
+        "M-F": 2 * mp * mr / (mp + mr + 0.001),
+        "Detect": detected / (gt_lanes + 0.001),
+        "C-F": 2 * cp * cr / (cp + cr + 0.001),
+        "mean_precision": mp,
+        "mean_recall": mr,
+        "C-P": cp,
+        "C-R": cr,
+        "thresholds": THRESHOLDS.tolist(),
+        "precision_at": p.tolist(),
+        "recall_at": r.tolist(),
+        "samples": samples,
+        "gt_lanes": gt_lanes,
+    }
 
 
 def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float = 0.3, assoc_thresh: float = 0.4,
