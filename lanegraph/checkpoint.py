@@ -1,0 +1,81 @@
+"""Checkpoints that load without executing anything: weights in safetensors, the rest in JSON.
+
+``NAME.safetensors`` holds the tensors (model, and optionally optimizer state flattened to tensors);
+``NAME.json`` holds the format tag, the full config, metadata (step, metrics, …) and the SHA-256 of
+the safetensors file, so a truncated or tampered pair is refused. Both files are written atomically,
+the JSON last: a checkpoint exists only once both are complete.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from lanegraph.atomic_files import atomic_write_bytes, atomic_write_text
+from lanegraph.config import TrainConfig, build_model, config_from_dict, config_to_dict
+from lanegraph.errors import InputError
+from lanegraph.lane_graph_files import read_json_file
+
+FORMAT = "lanegraph-checkpoint/1"
+
+
+def _paths(path: str | os.PathLike) -> tuple[Path, Path]:
+    p = Path(path)
+    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
+    return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
+
+
+def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: TrainConfig, metadata: dict | None = None,
+                    extra_tensors: dict[str, torch.Tensor] | None = None) -> Path:
+    """Write NAME.safetensors + NAME.json; ``extra_tensors`` (e.g. optimizer moments) are stored under "extra/"."""
+    from safetensors.torch import save
+
+    weights_path, meta_path = _paths(path)
+    tensors = {f"model/{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    for k, v in (extra_tensors or {}).items():
+        tensors[f"extra/{k}"] = v.detach().cpu().contiguous()
+    blob = save(tensors)
+    atomic_write_bytes(weights_path, blob)
+    meta = {"format": FORMAT, "config": config_to_dict(config), "metadata": metadata or {},
+            "weights": weights_path.name, "sha256": hashlib.sha256(blob).hexdigest()}
+    atomic_write_text(meta_path, json.dumps(meta, indent=1) + "\n")
+    return meta_path
+
+
+def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
+    """(meta, tensors) of a checkpoint, verified; any problem is one InputError naming the file."""
+    from safetensors.torch import load
+
+    weights_path, meta_path = _paths(path)
+    meta = read_json_file(meta_path)
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise InputError(f"{meta_path}: not a lanegraph checkpoint (format {FORMAT!r} expected)")
+    try:
+        blob = weights_path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{weights_path}: checkpoint weights not found") from None
+    if hashlib.sha256(blob).hexdigest() != meta.get("sha256"):
+        raise InputError(f"{weights_path}: checksum mismatch with {meta_path.name} (truncated or modified)")
+    try:
+        tensors = load(blob)
+    except Exception as e:
+        raise InputError(f"{weights_path}: unreadable safetensors ({e})") from None
+    return meta, tensors
+
+
+def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn.Module, TrainConfig, dict]:
+    """Rebuild the model from a checkpoint's config and load its weights (strictly)."""
+    meta, tensors = read_checkpoint(path)
+    _, meta_path = _paths(path)
+    config = config_from_dict(meta["config"], f"{meta_path}: config")
+    model = build_model(config.model)
+    state = {k[len("model/"):]: v for k, v in tensors.items() if k.startswith("model/")}
+    try:
+        model.load_state_dict(state, strict=True)
+    except RuntimeError as e:
+        raise InputError(f"{meta_path}: weights do not fit the configured model ({str(e).splitlines()[0][:160]})") from None
+    return model.to(device), config, meta.get("metadata", {})

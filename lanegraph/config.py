@@ -1,0 +1,189 @@
+"""Configuration: dataclasses read from YAML with strict keys, overridable by ``key=value`` pairs.
+
+Only ``build_*`` functions read a config; every constructor takes plain values. A config file may
+omit keys (defaults apply) but never contain unknown ones or values of the wrong type — those give
+one error line naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lanegraph.errors import InputError
+
+
+@dataclass
+class ModelConfig:
+    kind: str = "ours"  # ours | stsu | stetr
+    backbone: str = "resnet18"
+    weights: str = "none"  # none | torchvision | path to a state_dict file
+    image_width: int = 800
+    image_height: int = 448
+    feature_channels: int = 128  # ours: image features warped to BEV
+    output_stride: int = 8
+    aggregation: str = "max"  # ours: max | mean over frames
+    bev_resolution_m: float = 0.5  # ours: warp grid resolution
+    bev_downsample: int = 4
+    d_model: int = 256
+    n_heads: int = 4
+    ffn_dim: int = 512
+    n_encoder: int = 4
+    n_decoder: int = 4
+    n_queries: int = 100
+    dropout: float = 0.1
+
+
+@dataclass
+class DataConfig:
+    train: str = "synthetic:train"
+    val: str = "synthetic:val"
+    train_limit: int | None = None  # use only the first N sequences
+    val_limit: int | None = None
+    past: int = 1
+    future: int = 1
+    window_s: float = 2.0  # training: frames at random offsets within ±window
+    eval_spacing_s: float = 2.0  # evaluation: fixed spacing
+    workers: int = 0
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 2e-4
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    batch_size: int = 2
+    steps: int = 20000
+    aux_loss: bool = True
+    loss_weights: dict[str, float] = field(default_factory=lambda: {
+        "class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0, "end_to_start": 1.0})
+
+
+@dataclass
+class TrainConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    seed: int = 0
+    val_every: int = 1000
+    checkpoint_every: int = 500
+    log_every: int = 20
+
+
+def _check(value, tp, where: str):
+    """Validate (and lightly convert) ``value`` against the annotation ``tp``."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _check(value, arg, where)
+            except InputError:
+                continue
+        raise InputError(f"{where}: expected {tp}, got {value!r}")
+    if origin is dict:
+        key_t, val_t = typing.get_args(tp)
+        if not isinstance(value, dict):
+            raise InputError(f"{where}: expected a mapping, got {value!r}")
+        return {_check(k, key_t, where): _check(v, val_t, f"{where}.{k}") for k, v in value.items()}
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if tp is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if tp is bool and isinstance(value, bool):
+        return value
+    if tp is str and isinstance(value, str):
+        return value
+    raise InputError(f"{where}: expected {getattr(tp, '__name__', tp)}, got {value!r}")
+
+
+def _from_dict(cls, data: dict, where: str):
+    if not isinstance(data, dict):
+        raise InputError(f"{where}: expected a mapping of keys")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(names))})")
+    kwargs = {}
+    for name, value in data.items():
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _from_dict(tp, value, f"{where}.{name}")
+        else:
+            kwargs[name] = _check(value, tp, f"{where}.{name}")
+    return cls(**kwargs)
+
+
+def config_to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(data: dict, source: str = "config") -> TrainConfig:
+    return _from_dict(TrainConfig, data, source)
+
+
+def _parse_value(text: str):
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> TrainConfig:
+    """A TrainConfig from a YAML file (or the defaults) with ``section.key=value`` overrides applied."""
+    import yaml
+
+    data: dict = {}
+    source = "defaults"
+    if path is not None:
+        path = Path(path)
+        source = str(path)
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except FileNotFoundError:
+            raise InputError(f"{path}: config file not found") from None
+        except yaml.YAMLError as e:
+            raise InputError(f"{path}: malformed YAML ({str(e).splitlines()[0]})") from None
+        if not isinstance(data, dict):
+            raise InputError(f"{path}: expected a mapping at the top level")
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InputError(f"override {item!r}: expected key=value (e.g. optim.lr=1e-4)")
+        node = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise InputError(f"override {item!r}: {part} is not a section")
+        node[parts[-1]] = _parse_value(value)
+    return config_from_dict(data, source)
+
+
+def build_model(cfg: ModelConfig):
+    """The model a ModelConfig describes."""
+    size = (cfg.image_width, cfg.image_height)
+    common = dict(image_size=size, backbone=cfg.backbone, weights=cfg.weights, d_model=cfg.d_model, n_heads=cfg.n_heads,
+                  ffn_dim=cfg.ffn_dim, n_encoder=cfg.n_encoder, n_decoder=cfg.n_decoder, n_queries=cfg.n_queries,
+                  dropout=cfg.dropout)
+    if cfg.kind == "ours":
+        from lanegraph.temporal_bev_model import TemporalBEVModel, default_model_fov_grid
+
+        return TemporalBEVModel(feature_channels=cfg.feature_channels, output_stride=cfg.output_stride,
+                                fov_grid=default_model_fov_grid(cfg.bev_resolution_m), aggregation=cfg.aggregation,
+                                bev_downsample=cfg.bev_downsample, **common)
+    if cfg.kind in ("stsu", "stetr"):
+        from lanegraph.image_plane_models import STETRModel, STSUModel
+
+        return (STSUModel if cfg.kind == "stsu" else STETRModel)(output_stride=cfg.output_stride, **common)
+    raise InputError(f"model.kind: expected ours, stsu or stetr, got {cfg.kind!r}")

@@ -1,0 +1,61 @@
+import json
+import pickle
+
+import pytest
+import torch
+
+from lanegraph.checkpoint import load_model, read_checkpoint, save_checkpoint
+from lanegraph.config import build_model, load_config
+from lanegraph.errors import InputError
+
+SMALL = ["model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=1",
+         "model.n_queries=4", "model.feature_channels=8", "model.image_width=160", "model.image_height=96"]
+
+
+@pytest.fixture()
+def saved(tmp_path):
+    cfg = load_config(None, SMALL)
+    torch.manual_seed(0)
+    model = build_model(cfg.model)
+    path = save_checkpoint(tmp_path / "best", model, cfg, {"step": 7, "M-F": 0.5}, {"opt/step": torch.tensor(7.0)})
+    return tmp_path, model, cfg, path
+
+
+def test_round_trip(saved):
+    tmp_path, model, cfg, path = saved
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.json", "best.safetensors"]
+    loaded, cfg2, meta = load_model(tmp_path / "best")
+    assert cfg2 == cfg and meta == {"step": 7, "M-F": 0.5}
+    for (k, a), (_, b) in zip(model.state_dict().items(), loaded.state_dict().items()):
+        torch.testing.assert_close(a, b, msg=k)
+    _, tensors = read_checkpoint(path)
+    assert tensors["extra/opt/step"].item() == 7.0
+
+
+def test_truncated_or_tampered_checkpoints_are_refused(saved):
+    tmp_path, _, _, path = saved
+    weights = tmp_path / "best.safetensors"
+    data = weights.read_bytes()
+    weights.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match="checksum mismatch"):
+        load_model(path)
+    # A pickle that would run code, put where the weights go (and its hash recorded): never unpickled.
+    class Boom:
+        def __reduce__(self):
+            return (exec, ("raise SystemExit('pickled code ran')",))
+
+    evil = pickle.dumps(Boom())
+    weights.write_bytes(evil)
+    meta = json.loads(path.read_text())
+    import hashlib
+
+    meta["sha256"] = hashlib.sha256(evil).hexdigest()
+    path.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="unreadable safetensors"):
+        load_model(path)
+    path.write_text("{}")
+    with pytest.raises(InputError, match="not a lanegraph checkpoint"):
+        load_model(path)
+    (tmp_path / "best.json").unlink()
+    with pytest.raises(InputError, match="file not found"):
+        load_model(tmp_path / "best")
