@@ -17,7 +17,6 @@ from lanegraph.errors import InputError
 
 # Subcommands of DESIGN §5 that later releases fill in, with what each will do.
 _PLANNED = {
-    "train": "train a model from a YAML config (resumable)",
     "eval": "evaluate a checkpoint on a dataset (M-F, Detect, C-F)",
     "predict": "run a checkpoint on a sequence, an image folder or a video with poses",
     "prepare": "prepare nuScenes or Argoverse 2 for training",
@@ -55,6 +54,23 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         seqs = [DiskSequence(f"{args.out}/{n}") for v in splits.values() for n in v][:6]
         contact_sheet(evenly_spaced_picks(seqs), args.preview)
         print(f"lanegraph synth: contact sheet {args.preview}", file=sys.stderr)
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from lanegraph.config import load_config
+    from lanegraph.trainer import Trainer
+
+    cfg = load_config(args.config, args.overrides)
+    trainer = Trainer(cfg, args.out)
+    if args.resume:
+        if trainer.resume():
+            print(f"lanegraph train: resumed {args.out} at step {trainer.step}", file=sys.stderr)
+        else:
+            print(f"lanegraph train: nothing to resume in {args.out}; starting", file=sys.stderr)
+    result = trainer.run(progress=not args.quiet, stop_after=args.stop_after)
+    print(f"lanegraph train: step {result['step']}, best val M-F {result['best_M-F']:.4f}; checkpoints in {args.out}",
+          file=sys.stderr)
     return 0
 
 
@@ -149,6 +165,17 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--preview", metavar="PNG", help="also write a contact sheet of a few labelled frames")
     synth.add_argument("--quiet", action="store_true", help="no progress bar")
     synth.set_defaults(func=_cmd_synth)
+
+    train = sub.add_parser("train", help="train a model from a YAML config (resumable)",
+                           description="Train Ours, STSU or STETR. Writes OUT/log.jsonl, OUT/last.* every "
+                           "checkpoint_every steps and OUT/best.* by validation M-F.")
+    train.add_argument("--config", help="YAML config (configs/*.yaml); defaults if omitted")
+    train.add_argument("--out", default="runs/train", help="output folder (default: %(default)s)")
+    train.add_argument("--resume", action="store_true", help="continue from OUT/last exactly")
+    train.add_argument("--stop-after", type=int, metavar="STEPS", help="stop (and save) after this many steps")
+    train.add_argument("--quiet", action="store_true", help="no progress bar")
+    train.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=1e-4")
+    train.set_defaults(func=_cmd_train)
 
     score = sub.add_parser("score", help="score predicted lane graphs against ground truth (M-F, Detect, C-F)",
                            description="STSU's metrics (DESIGN 6) over two lane-graph files (JSON or JSON Lines), "

@@ -49,3 +49,10 @@ def test_build_model_kinds():
         assert build_model(cfg.model).__class__.__name__ in ("TemporalBEVModel", "STSUModel", "STETRModel")
     with pytest.raises(InputError, match="model.kind"):
         build_model(load_config(None, ["model.kind=unet"]).model)
+
+
+def test_shipped_configs_load():
+    from pathlib import Path
+
+    for path in sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.yaml")):
+        load_config(path)
