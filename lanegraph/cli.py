@@ -17,7 +17,6 @@ from lanegraph.errors import InputError
 
 # Subcommands of DESIGN §5 that later releases fill in, with what each will do.
 _PLANNED = {
-    "eval": "evaluate a checkpoint on a dataset (M-F, Detect, C-F)",
     "predict": "run a checkpoint on a sequence, an image folder or a video with poses",
     "prepare": "prepare nuScenes or Argoverse 2 for training",
     "export": "export a checkpoint to ONNX",
@@ -71,6 +70,22 @@ def _cmd_train(args: argparse.Namespace) -> int:
     result = trainer.run(progress=not args.quiet, stop_after=args.stop_after)
     print(f"lanegraph train: step {result['step']}, best val M-F {result['best_M-F']:.4f}; checkpoints in {args.out}",
           file=sys.stderr)
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    import json
+
+    from lanegraph.evaluation import evaluate_checkpoint
+
+    result = evaluate_checkpoint(args.checkpoint, args.data, args.split, args.past, args.future, args.spacing,
+                                 args.limit, args.predictions, progress=not args.quiet)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
+            print(f"{key:>15}: {100 * result[key]:6.2f} %  (strict {100 * result['strict'][key]:6.2f} %)")
+        print(f"{'samples':>15}: {result['samples']}")
     return 0
 
 
@@ -176,6 +191,21 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=1e-4")
     train.set_defaults(func=_cmd_train)
+
+    ev = sub.add_parser("eval", help="evaluate a checkpoint on a dataset (M-F, Detect, C-F)",
+                        description="Predict every labelled frame of a dataset split with frames at fixed spacing "
+                        "and score the predictions (STSU's metrics and the strict variant).")
+    ev.add_argument("--checkpoint", required=True, help="checkpoint (NAME.json / NAME.safetensors)")
+    ev.add_argument("--data", required=True, help="a dataset folder or synthetic:<split>")
+    ev.add_argument("--split", default="val", help="split of a dataset folder (default: %(default)s)")
+    ev.add_argument("--past", type=int, default=1)
+    ev.add_argument("--future", type=int, default=1)
+    ev.add_argument("--spacing", type=float, default=2.0, help="seconds between frames (default: %(default)s)")
+    ev.add_argument("--limit", type=int, help="only the first N sequences")
+    ev.add_argument("--predictions", metavar="JSONL", help="also write the predictions")
+    ev.add_argument("--json", action="store_true")
+    ev.add_argument("--quiet", action="store_true")
+    ev.set_defaults(func=_cmd_eval)
 
     score = sub.add_parser("score", help="score predicted lane graphs against ground truth (M-F, Detect, C-F)",
                            description="STSU's metrics (DESIGN 6) over two lane-graph files (JSON or JSON Lines), "

@@ -32,7 +32,7 @@ def test_demo_writes_pictures_and_a_valid_lane_graph(tmp_path):
     assert data["frame"] == "cam_ground" and len(data["lanes"]) > 5 and data["edges"]
 
 
-@pytest.mark.parametrize("name", ["eval", "predict", "prepare", "export"])
+@pytest.mark.parametrize("name", ["predict", "prepare", "export"])
 def test_planned_commands_fail_with_one_clear_line(name, capsys):
     assert main([name, "--anything"]) == 2
     err = capsys.readouterr().err.strip()

@@ -52,3 +52,24 @@ def test_resume_with_a_different_config_is_refused(data, tmp_path):
 
     with pytest.raises(InputError, match="different config"):
         Trainer(_cfg(data, steps=4), tmp_path / "c").resume()
+
+
+def test_eval_command_scores_a_checkpoint(data, tmp_path):
+    import subprocess
+    import sys
+
+    Trainer(_cfg(data, steps=2), tmp_path / "run").run(progress=False)
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "run" / "last.json"),
+                          "--data", str(data), "--split", "val", "--past", "1", "--future", "1", "--spacing", "1.0",
+                          "--predictions", str(tmp_path / "pred.jsonl"), "--json", "--quiet"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert 0 <= out["M-F"] <= 1 and out["samples"] == 7 and "strict" in out
+    from lanegraph.lane_graph_files import read_lane_graphs
+
+    preds = read_lane_graphs(tmp_path / "pred.jsonl")
+    assert len(preds) == 7 and len(preds[0]) == 8 and len(preds[0].edges) == 64
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "nope.json"),
+                          "--data", str(data)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "nope.json: file not found" in res.stderr and "Traceback" not in res.stderr

@@ -1,0 +1,46 @@
+"""``lanegraph eval``: a checkpoint on a dataset split, at fixed frame spacing → predictions and metrics."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import torch
+
+from lanegraph.checkpoint import load_model
+from lanegraph.lane_graph import LaneGraph
+from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples, open_sequences
+from lanegraph.lane_graph_files import write_lane_graphs
+from lanegraph.stsu_metrics import score_graphs
+from lanegraph.temporal_bev_model import outputs_to_lane_graphs
+
+
+@torch.no_grad()
+def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", past: int = 1, future: int = 1,
+                        spacing_s: float = 2.0, limit: int | None = None, predictions_out: str | Path | None = None,
+                        progress: bool = True) -> dict:
+    """Predict every labelled frame of ``data`` (a §4.2 folder or ``synthetic:<split>``) and score it.
+
+    Frames are taken ``spacing_s`` apart (``past`` before, ``future`` after the reference); requested
+    frames outside a sequence are left out. Predictions (every query, every pair) go to
+    ``predictions_out`` as JSON Lines when given.
+    """
+    from tqdm import tqdm
+
+    model, _, _ = load_model(checkpoint)
+    model.eval()
+    seqs = open_sequences(data, split, limit)
+    ds = LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))
+    preds, gts = [], []
+    for i in tqdm(range(len(ds)), desc="eval", disable=not progress, file=sys.stderr):
+        s = collate_samples([ds[i]])
+        out = model(s["images"], s["K"], s["cam_from_ref_ground"], s["frame_mask"])
+        preds.append(outputs_to_lane_graphs(out, sample_ids=s["sample_id"])[0])
+        adj = s["adjacency"][0]
+        gts.append(LaneGraph(s["control_points"][0].double().numpy(), edges=torch.nonzero(adj).numpy(),
+                             sample_id=s["sample_id"][0]))
+    if predictions_out is not None:
+        write_lane_graphs(predictions_out, preds)
+    result = score_graphs(gts, preds)
+    result.update({"frames": {"past": past, "future": future, "spacing_s": spacing_s}, "data": data, "split": split})
+    return result
