@@ -61,7 +61,7 @@ class ConvexRegion:
         d = ends - starts  # (S, 2)
         nd = d @ self.normals.T  # (S, H)
         slack = self.offsets - starts @ self.normals.T  # (S, H), ≥ 0 where the start is inside
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # masked below
             s = slack / nd
         entering = nd < -_EPS  # moving towards the inside of this half-plane
         leaving = nd > _EPS

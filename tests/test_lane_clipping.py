@@ -93,3 +93,28 @@ def test_a_piece_too_bent_for_one_quadratic_becomes_a_chain():
     assert radial.max() < 0.25
     np.testing.assert_allclose(graph.control_points[0, 0], ring[0], atol=1e-9)
     np.testing.assert_allclose(graph.control_points[-1, -1], ring[-1], atol=1e-9)
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lanegraph.bezier import polyline_length
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(-60, 60), st.floats(-30, 90)), min_size=2, max_size=12))
+def test_clipping_random_polylines(points):
+    poly = np.array(points, dtype=float)
+    fov = TARGET.intersect(ConvexRegion.field_of_view(np.radians(32)))
+    pieces = clip_polyline(poly, fov)
+    total = 0.0
+    for pc in pieces:
+        assert fov.contains(pc.points, tol=1e-6).all()
+        total += polyline_length(pc.points)
+        # Clipping a piece again changes nothing.
+        again = clip_polyline(pc.points, fov)
+        assert len(again) == 1 and np.allclose(again[0].points[[0, -1]], pc.points[[0, -1]], atol=1e-6)
+    assert total <= polyline_length(poly) + 1e-6
+    # Pieces keep the original ends exactly when those were inside.
+    if pieces and fov.contains(poly[:1], tol=-1e-6).all():
+        assert pieces[0].at_start and np.allclose(pieces[0].points[0], poly[0])

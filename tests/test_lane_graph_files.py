@@ -64,3 +64,38 @@ def test_written_files_get_ordinary_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert (tmp_path / "g.jsonl").stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+# ----------------------------------------------------------------- property-based
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+_json = st.recursive(
+    st.none() | st.booleans() | st.integers(-5, 5) | st.floats(allow_nan=False, width=32) | st.text(max_size=4),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(
+        st.sampled_from(["lanes", "edges", "control_points", "score", "sample_id", "frame", "x"]), children, max_size=4),
+    max_leaves=20)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_json)
+def test_reader_never_fails_other_than_with_a_clear_error(obj):
+    try:
+        g = LaneGraph.from_dict(obj, "f.json")
+    except InputError as e:
+        assert str(e).startswith("f.json") and "\n" not in str(e)
+        return
+    assert g.control_points.shape[1:] == (3, 2)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 6), st.data())
+def test_random_valid_graphs_round_trip(n, data):
+    cp = np.array(data.draw(st.lists(st.lists(st.tuples(st.floats(-1e3, 1e3), st.floats(-1e3, 1e3)), min_size=3, max_size=3),
+                                     min_size=n, max_size=n))).reshape(n, 3, 2)
+    scores = np.array(data.draw(st.lists(st.floats(0, 1), min_size=n, max_size=n)))
+    edges = np.array(data.draw(st.lists(st.tuples(st.integers(0, max(n - 1, 0)), st.integers(0, max(n - 1, 0))),
+                                        max_size=8 if n else 0))).reshape(-1, 2)
+    g = LaneGraph(cp, scores, edges, np.full(len(edges), 0.5), sample_id="s/1")
+    back = LaneGraph.from_dict(json.loads(json.dumps(g.to_dict())))
+    assert back.to_dict() == g.to_dict()
