@@ -32,6 +32,7 @@ optim:
   batch_size: 2
   steps: 20000
   aux_loss: true
+  centerline_loss_weight: 1.0
 seed: 0
 val_every: 1000
 checkpoint_every: 200

@@ -57,7 +57,8 @@ class OptimConfig:
     grad_clip: float = 1.0
     batch_size: int = 2
     steps: int = 20000
-    aux_loss: bool = True
+    aux_loss: bool = True  # supervise every decoder layer
+    centerline_loss_weight: float = 0.0  # > 0: auxiliary BEV centerline loss (Ours only)
     loss_weights: dict[str, float] = field(default_factory=lambda: {
         "class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0, "end_to_start": 1.0})
 

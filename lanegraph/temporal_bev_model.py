@@ -76,6 +76,8 @@ class TemporalBEVModel(nn.Module):
         self.bev_cnn = nn.Sequential(*stages, nn.Conv2d(c, d_model, 1))
         self.transformer = LaneTransformer(d_model, n_heads, ffn_dim, n_encoder, n_decoder, n_queries, dropout)
         self.heads = LaneHeads(d_model)
+        # Auxiliary output: centerline logits on the aggregated BEV (trained when the loss is enabled).
+        self.centerline_head = nn.Conv2d(feature_channels, 1, 1)
 
     def aggregate(self, bev: torch.Tensor, mask: torch.Tensor, frame_mask: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """bev (B, T, C, Y, X), mask (B, T, 1, Y, X) → (B, C, Y, X) over the frames that saw each cell, and the count."""
@@ -108,7 +110,32 @@ class TemporalBEVModel(nn.Module):
         pos = sine_embedding_2d(y, xw, d, device=x.device).flatten(1).T[None].expand(b, -1, -1)  # (B, y·x, D)
         hs = self.transformer(x.flatten(2).transpose(1, 2), pos)  # (L, B, Q, D)
         outs = [self.heads(h) for h in hs]
-        return {**outs[-1], "aux": outs[:-1], "bev_visibility": count}
+        return {**outs[-1], "aux": outs[:-1], "bev_visibility": count, "centerline_logits": self.centerline_head(bev)}
+
+
+def centerline_loss(logits: torch.Tensor, target: torch.Tensor, fov_grid: BEVGrid, target_grid: BEVGrid = TARGET_GRID,
+                    pos_weight: float = 5.0) -> torch.Tensor:
+    """BCE between BEV centerline logits (B, 1, Y, X) on ``fov_grid`` and rasters (B, Y_t, X_t) on ``target_grid``.
+
+    The raster is resampled onto the FOV grid's cells (max-pooled when the FOV grid is coarser); only
+    cells inside the target area are supervised.
+    """
+    b = logits.shape[0]
+    centers = torch.as_tensor(fov_grid.cell_centers(), dtype=logits.dtype, device=logits.device)  # (Y, X, 2)
+    (x0, x1), (z0, z1) = target_grid.x_range_m, target_grid.z_range_m
+    gx = 2 * (centers[..., 0] - x0) / (x1 - x0) - 1
+    gy = 2 * (z1 - centers[..., 1]) / (z1 - z0) - 1
+    inside = (gx.abs() <= 1) & (gy.abs() <= 1)
+    ratio = max(int(round(fov_grid.resolution_m / target_grid.resolution_m)), 1)
+    tgt = target[:, None].to(logits.dtype)
+    if ratio > 1:  # a line thinner than a coarse cell still marks it
+        tgt = F.max_pool2d(tgt, ratio, stride=1, padding=ratio // 2)[..., : target.shape[-2], : target.shape[-1]]
+    grid = torch.stack([gx, gy], dim=-1)[None].expand(b, -1, -1, -1)
+    resampled = F.grid_sample(tgt, grid, mode="nearest", align_corners=False)  # (B, 1, Y, X)
+    loss = F.binary_cross_entropy_with_logits(logits, (resampled > 0.5).to(logits.dtype), reduction="none",
+                                              pos_weight=torch.tensor(pos_weight, device=logits.device, dtype=logits.dtype))
+    mask = inside[None, None].expand_as(loss)
+    return loss[mask].mean()
 
 
 def outputs_to_lane_graphs(outputs: dict, grid: BEVGrid = TARGET_GRID, sample_ids: list[str] | None = None) -> list[LaneGraph]:

@@ -87,11 +87,18 @@ class Trainer:
         layers = [out] + (out["aux"] if self.cfg.optim.aux_loss else [])
         terms = [self.criterion(o, batch["control_points"], batch["adjacency"]) for o in layers]
         loss = sum(weighted_total(t, self.cfg.optim.loss_weights) for t in terms)
+        extra = {}
+        if self.cfg.optim.centerline_loss_weight > 0 and "centerline_logits" in out:
+            from lanegraph.temporal_bev_model import centerline_loss
+
+            bev = centerline_loss(out["centerline_logits"], batch["centerlines"], self.model.fov_grid)
+            loss = loss + self.cfg.optim.centerline_loss_weight * bev
+            extra["centerline"] = float(bev.detach())
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.optim.grad_clip)
         self.opt.step()
-        return {"loss": float(loss.detach()), **{k: float(v.detach()) for k, v in terms[0].items()}}
+        return {"loss": float(loss.detach()), **{k: float(v.detach()) for k, v in terms[0].items()}, **extra}
 
     @torch.no_grad()
     def evaluate(self) -> dict:

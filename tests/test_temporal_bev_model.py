@@ -109,3 +109,22 @@ def test_overfits_four_synthetic_samples():
         metrics.update(g, LaneGraph(cp.double().numpy(), edges=torch.nonzero(adj).numpy()))
     result = metrics.compute()
     assert result["M-F"] >= 0.9 and result["Detect"] >= 0.9, result
+
+
+def test_auxiliary_centerline_loss_supervises_the_bev():
+    from lanegraph.temporal_bev_model import centerline_loss
+
+    model = tiny_model().train()
+    b = batch(1, 1)
+    out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
+    assert out["centerline_logits"].shape == (2, 1, 30, 36)
+    loss = centerline_loss(out["centerline_logits"], b["centerlines"], model.fov_grid)
+    loss.backward()
+    assert torch.isfinite(loss) and model.centerline_head.weight.grad.abs().sum() > 0
+    # Logits that equal the (resampled) raster score better than their opposite.
+    from lanegraph.bev_grid import BEVGrid as G
+
+    fov = G((-25.0, 25.0), (1.0, 50.0), 0.25)
+    target = b["centerlines"].float()
+    good = (target * 20 - 10)[:, None]
+    assert centerline_loss(good, b["centerlines"], fov) < centerline_loss(-good, b["centerlines"], fov)

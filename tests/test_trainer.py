@@ -22,7 +22,8 @@ def _cfg(data, steps=6):
         f"data.train={data}", f"data.val={data}", "data.val_limit=1", "model.image_width=160", "model.image_height=96",
         "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=2",
         "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
-        "model.dropout=0.1", f"optim.steps={steps}", "optim.batch_size=2", "checkpoint_every=3", "val_every=100",
+        "model.dropout=0.1", f"optim.steps={steps}", "optim.batch_size=2", "optim.centerline_loss_weight=1.0",
+        "checkpoint_every=3", "val_every=100",
         "log_every=1"])
 
 
