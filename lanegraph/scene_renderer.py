@@ -173,11 +173,11 @@ class SceneRenderer:
         image = np.empty((self.height, self.width, 3), np.uint8)
         horizon = self._horizon(K, cam_from_world)
         self._draw_sky(image, K, cam_from_world, horizon)
-        ground_mask = self._draw_ground(image, K, cam_from_world, horizon)
+        ground_mask, bands = self._draw_ground(image, K, cam_from_world, horizon)
         ids = classes = None
         if with_ids:
             ids = np.where(ground_mask > 0, GROUND_ID, SKY_ID).astype(np.int32)
-            classes = self._ground_classes(K, cam_from_world, ground_mask)
+            classes = self._ground_classes(K, cam_from_world, ground_mask, bands)
         boxes = self._visible_boxes(eye, world_from_cam, list(dynamic_boxes))
         if self.light.sunny:
             self._draw_shadows(image, K, cam_from_world, boxes, ground_mask)
@@ -282,12 +282,11 @@ class SceneRenderer:
                 below = top
         return bands, mask, dist
 
-    def _draw_ground(self, image: np.ndarray, K, cam_from_world, horizon) -> np.ndarray:
-        """Warp the ground raster below the horizon into ``image``; returns the ground mask (H, W) uint8."""
+    def _draw_ground(self, image: np.ndarray, K, cam_from_world, horizon) -> tuple[np.ndarray, list]:
+        """Warp the ground raster below the horizon into ``image``; returns the ground mask (H, W) uint8 and the bands."""
         bands, mask, dist = self._ground_bands(K, cam_from_world, horizon)
-        self._bands = bands
         if not bands:
-            return mask
+            return mask, bands
         top = min(b[0] for b in bands)
         ground = np.empty((self.height - top, self.width, 3), np.uint8)
         for r0, r1, level, plane in bands:
@@ -307,7 +306,7 @@ class SceneRenderer:
                 band = ground[r0:r1]
                 cv2.addWeighted(band, 1 - alpha, np.broadcast_to(haze, band.shape).copy(), alpha, 0.0, band)
         cv2.copyTo(ground, mask[top:], image[top:])
-        return mask
+        return mask, bands
 
     def _below_horizon(self, horizon) -> np.ndarray:
         """(H, W) uint8 mask of pixels whose rays go down (the image rectangle clipped by the horizon)."""
@@ -326,9 +325,10 @@ class SceneRenderer:
             cv2.fillConvexPoly(mask, _to_cv(np.array(poly)), 1, cv2.LINE_8, _SHIFT)
         return mask
 
-    def _ground_classes(self, K, cam_from_world, ground_mask: np.ndarray) -> np.ndarray:
+    def _ground_classes(self, K, cam_from_world, ground_mask: np.ndarray, bands: list) -> np.ndarray:
+        """(H, W) uint8 ground class of every pixel (255 off the ground), warped like the colours."""
         classes = np.full((self.height, self.width), GROUND_CLASSES["grass"], np.uint8)
-        for r0, r1, _, plane in self._bands:
+        for r0, r1, _, plane in bands:
             shift = np.array([[1.0, 0, 0], [0, 1.0, -r0], [0, 0, 1.0]])
             cv2.warpPerspective(self.texture.classes, shift @ self._ground_homography(K, cam_from_world, 0, plane),
                                 (self.width, r1 - r0), classes[r0:r1], flags=cv2.INTER_NEAREST,
