@@ -73,6 +73,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_metrics(result: dict) -> None:
+    """STSU's metrics beside the strict variant's, as a small table on stdout."""
+    print(f"{'':>15}  {'STSU':>8}  {'strict':>8}")
+    for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
+        print(f"{key:>15}: {100 * result[key]:6.2f} %  {100 * result['strict'][key]:6.2f} %")
+    print(f"{'samples':>15}: {result['samples']}")
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     import json
 
@@ -83,9 +91,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
-            print(f"{key:>15}: {100 * result[key]:6.2f} %  (strict {100 * result['strict'][key]:6.2f} %)")
-        print(f"{'samples':>15}: {result['samples']}")
+        _print_metrics(result)
     return 0
 
 
@@ -103,10 +109,7 @@ def _cmd_score(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"{'':>15}  {'STSU':>8}  {'strict':>8}")
-        for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
-            print(f"{key:>15}: {100 * result[key]:6.2f} %  {100 * result['strict'][key]:6.2f} %")
-        print(f"{'samples':>15}: {result['samples']}")
+        _print_metrics(result)
     return 0
 
 
