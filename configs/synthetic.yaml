@@ -1,10 +1,11 @@
-# Ours on the synthetic benchmark, sized for CPU training (see README).
+# Ours on the synthetic benchmark, sized for CPU training (the shipped checkpoints/synthetic model).
+# Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours
-  backbone: resnet18
-  weights: none
-  image_width: 800
-  image_height: 448
+  backbone: mobilenet_v2
+  weights: ../shared/weights/mobilenet_v2-b0353104.pth
+  image_width: 400          # frames are resized to this (and K scaled) inside the model
+  image_height: 224
   feature_channels: 64
   output_stride: 8
   aggregation: max
@@ -25,12 +26,16 @@ data:
   future: 1
   window_s: 2.0
   eval_spacing_s: 2.0
+  scenes_at_once: 8
 optim:
-  lr: 2.0e-4
+  lr: 3.0e-4
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 20000
+  steps: 10000
+  schedule: cosine
+  warmup_steps: 300
+  backbone_lr_scale: 0.5
   aux_loss: true
   centerline_loss_weight: 1.0
 seed: 0

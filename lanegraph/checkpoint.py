@@ -8,6 +8,7 @@ the JSON last: a checkpoint exists only once both are complete.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -72,7 +73,8 @@ def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn.M
     meta, tensors = read_checkpoint(path)
     _, meta_path = _paths(path)
     config = config_from_dict(meta["config"], f"{meta_path}: config")
-    model = build_model(config.model)
+    # The checkpoint carries every weight: do not read (or download) the backbone's initial weights again.
+    model = build_model(dataclasses.replace(config.model, weights="none"))
     state = {k[len("model/"):]: v for k, v in tensors.items() if k.startswith("model/")}
     try:
         model.load_state_dict(state, strict=True)

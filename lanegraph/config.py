@@ -47,6 +47,7 @@ class DataConfig:
     future: int = 1
     window_s: float = 2.0  # training: frames at random offsets within ±window
     eval_spacing_s: float = 2.0  # evaluation: fixed spacing
+    scenes_at_once: int = 8  # training order: samples of this many scenes shuffled together
     workers: int = 0
 
 
@@ -57,6 +58,9 @@ class OptimConfig:
     grad_clip: float = 1.0
     batch_size: int = 2
     steps: int = 20000
+    schedule: str = "constant"  # constant | cosine (decay to 1 % of lr at the last step)
+    warmup_steps: int = 0  # linear warm-up from 1 % of lr
+    backbone_lr_scale: float = 1.0  # the image backbone learns at lr × this (pretrained weights: < 1)
     aux_loss: bool = True  # supervise every decoder layer
     centerline_loss_weight: float = 0.0  # > 0: auxiliary BEV centerline loss (Ours only)
     loss_weights: dict[str, float] = field(default_factory=lambda: {

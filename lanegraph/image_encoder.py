@@ -142,3 +142,29 @@ class ImageEncoder(nn.Module):
         if images.dim() != 4 or images.shape[1] != 3:
             raise ValueError(f"images: expected (N, 3, H, W), got {tuple(images.shape)}")
         return self.neck(self.backbone((images - self.mean) / self.std))
+
+
+def fit_images_to_model(images: torch.Tensor, K: torch.Tensor, image_size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Images of any size → the model's input size, with the intrinsics that go with them.
+
+    images (..., 3, H, W) uint8 or float in [0, 1], K (..., 3, 3) for those images; image_size
+    (width, height) the model was built for. Returns float images (..., 3, height, width) resized
+    with antialiasing and K with its rows scaled by width/W and height/H (exact for a pinhole, also
+    when the aspect ratio changes). Lets a model trained at a reduced size run on full-size frames.
+    """
+    if images.dim() < 4 or images.shape[-3] != 3:
+        raise ValueError(f"images: expected (..., 3, H, W), got {tuple(images.shape)}")
+    if images.dtype == torch.uint8:
+        images = images.float() / 255.0
+    width, height = image_size
+    h, w = images.shape[-2:]
+    if (w, h) == (width, height):
+        return images, K
+    lead = images.shape[:-3]
+    resized = F.interpolate(images.reshape(-1, 3, h, w), size=(height, width), mode="bilinear", align_corners=False,
+                            antialias=True).reshape(*lead, 3, height, width)
+    # Pixel centres map as u' + 0.5 = (u + 0.5)·s: scale the focal lengths and shift the principal point.
+    sx, sy = width / w, height / h
+    scale = torch.tensor([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]], dtype=K.dtype,
+                         device=K.device)
+    return resized, scale @ K

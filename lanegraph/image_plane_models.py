@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from lanegraph.bev_grid import TARGET_GRID, BEVGrid
-from lanegraph.image_encoder import ImageEncoder
+from lanegraph.image_encoder import ImageEncoder, fit_images_to_model
 from lanegraph.lane_heads import LaneHeads
 from lanegraph.lane_transformer import LaneTransformer
 from lanegraph.positional_encoding import sine_embedding_1d, sine_embedding_2d
@@ -67,9 +67,8 @@ class STSUModel(nn.Module):
         b = images.shape[0]
         idx = torch.zeros(b, dtype=torch.long, device=images.device) if ref is None else ref.to(images.device)
         rows = torch.arange(b, device=images.device)
-        image, k_ref, pose = images[rows, idx], K[rows, idx], cam_from_ref_ground[rows, idx]
-        if image.dtype == torch.uint8:
-            image = image.float() / 255.0
+        image, k_ref = fit_images_to_model(images[rows, idx], K[rows, idx], self.image_size)
+        pose = cam_from_ref_ground[rows, idx]
         feats = self.encoder(image)  # (B, D, h, w)
         d, h, w = feats.shape[1:]
         pos_img = sine_embedding_2d(h, w, d // 2, device=feats.device)  # (D/2, h, w)
@@ -98,8 +97,7 @@ class STETRModel(nn.Module):
 
     def forward(self, images, K, cam_from_ref_ground, frame_mask=None, ref: torch.Tensor | None = None) -> dict:
         b, t = images.shape[:2]
-        if images.dtype == torch.uint8:
-            images = images.float() / 255.0
+        images, K = fit_images_to_model(images, K, self.image_size)
         feats = self.encoder(images.flatten(0, 1))  # (B·T, D, h, w)
         d, h, w = feats.shape[1:]
         ref = torch.zeros(b, dtype=torch.long, device=images.device) if ref is None else ref.to(images.device)

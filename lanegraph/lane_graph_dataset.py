@@ -187,10 +187,17 @@ def collate_samples(samples: list[dict]) -> dict:
 
 
 class SceneGroupedSampler(torch.utils.data.Sampler):
-    """Shuffled order that visits samples scene by scene, so on-the-fly synthetic scenes are built once per epoch."""
+    """Shuffled order that visits a few scenes at a time, so on-the-fly synthetic scenes are built once per epoch.
 
-    def __init__(self, dataset: LaneGraphDataset, seed: int = 0) -> None:
-        self.dataset, self.seed, self.epoch = dataset, seed, 0
+    Scenes are shuffled and taken ``scenes_at_once`` at a time; the samples of those scenes are
+    shuffled together. One scene at a time gives the cheapest order but batches of near-identical
+    frames; a handful keeps batches varied while only that many built scenes are held in memory.
+    """
+
+    def __init__(self, dataset: LaneGraphDataset, seed: int = 0, scenes_at_once: int = 1) -> None:
+        if scenes_at_once < 1:
+            raise ValueError(f"scenes_at_once: expected >= 1, got {scenes_at_once}")
+        self.dataset, self.seed, self.epoch, self.scenes_at_once = dataset, seed, 0, scenes_at_once
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -203,5 +210,7 @@ class SceneGroupedSampler(torch.utils.data.Sampler):
         by_scene: dict[int, list[int]] = {}
         for item, (si, _) in enumerate(self.dataset.index):
             by_scene.setdefault(si, []).append(item)
-        for si in rng.permutation(list(by_scene)):
-            yield from rng.permutation(by_scene[int(si)]).tolist()
+        scenes = rng.permutation(list(by_scene)).tolist()
+        for start in range(0, len(scenes), self.scenes_at_once):
+            items = [item for si in scenes[start:start + self.scenes_at_once] for item in by_scene[si]]
+            yield from rng.permutation(items).tolist()

@@ -33,7 +33,8 @@ def split_seeds(split: str, limit: int | None = None) -> list[int]:
     return list(range(first, first + (count if limit is None else min(limit, count))))
 
 
-@lru_cache(maxsize=2)  # a worker renders samples scene by scene: keep the current scene (and the last)
+# Training visits a few scenes at a time (SceneGroupedSampler): keep that many built (~150 MB each).
+@lru_cache(maxsize=8)
 def _built(seed: int, config: SynthConfig) -> SyntheticSequence:
     return SyntheticSequence(seed, config)
 

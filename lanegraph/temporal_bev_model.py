@@ -15,7 +15,7 @@ from torch import nn
 
 from lanegraph.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.bev_warp import VisibilityLimits, warp_to_bev
-from lanegraph.image_encoder import ImageEncoder
+from lanegraph.image_encoder import ImageEncoder, fit_images_to_model
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.lane_heads import LaneHeads
 from lanegraph.lane_transformer import LaneTransformer
@@ -95,11 +95,7 @@ class TemporalBEVModel(nn.Module):
     def forward(self, images: torch.Tensor, K: torch.Tensor, cam_from_ref_ground: torch.Tensor,
                 frame_mask: torch.Tensor | None = None) -> dict:
         b, t = images.shape[:2]
-        if images.shape[-1] != self.image_size[0] or images.shape[-2] != self.image_size[1]:
-            raise ValueError(f"images: the model expects {self.image_size[0]}x{self.image_size[1]}, got "
-                             f"{images.shape[-1]}x{images.shape[-2]}")
-        if images.dtype == torch.uint8:
-            images = images.float() / 255.0
+        images, K = fit_images_to_model(images, K, self.image_size)
         feats = self.encoder(images.flatten(0, 1))  # (B·T, C, H/s, W/s)
         bev, mask = warp_to_bev(feats, K.flatten(0, 1).to(feats.dtype), self.image_size,
                                 cam_from_ref_ground.flatten(0, 1).to(feats.dtype), self.fov_grid, self.visibility)

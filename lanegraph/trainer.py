@@ -9,6 +9,7 @@ the optimizer state, the step and the torch RNG state.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -57,7 +58,14 @@ class Trainer:
         if not len(self.train_set):
             raise InputError(f"data.train: {d.train} has no labelled frames")
         self.model = build_model(cfg.model)
-        self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+        o = cfg.optim
+        if o.schedule not in ("constant", "cosine"):
+            raise InputError(f"optim.schedule: expected constant or cosine, got {o.schedule!r}")
+        backbone = [p for n, p in self.model.named_parameters() if n.startswith("encoder.backbone.")]
+        ids = {id(p) for p in backbone}
+        rest = [p for p in self.model.parameters() if id(p) not in ids]
+        groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": backbone, "lr_scale": o.backbone_lr_scale}] if backbone else [])
+        self.opt = torch.optim.AdamW(groups, lr=o.lr, weight_decay=o.weight_decay)
         self.criterion = LaneGraphLoss()
         self.step = 0
         self.best = -1.0
@@ -66,7 +74,7 @@ class Trainer:
     # ----------------------------------------------------------------- data
     def _order(self, epoch: int) -> list[int]:
         if epoch not in self._orders:
-            sampler = SceneGroupedSampler(self.train_set, self.cfg.seed)
+            sampler = SceneGroupedSampler(self.train_set, self.cfg.seed, self.cfg.data.scenes_at_once)
             sampler.set_epoch(epoch)
             self._orders = {epoch: list(sampler)}
         return self._orders[epoch]
@@ -81,8 +89,22 @@ class Trainer:
         return collate_samples(items)
 
     # ---------------------------------------------------------------- steps
+    def learning_rate(self, step: int) -> float:
+        """The base learning rate at ``step`` (0-based): linear warm-up, then constant or cosine decay."""
+        o = self.cfg.optim
+        if step < o.warmup_steps:
+            return o.lr * (0.01 + 0.99 * step / o.warmup_steps)
+        if o.schedule == "cosine":
+            span = max(1, o.steps - o.warmup_steps)
+            progress = min(1.0, (step - o.warmup_steps) / span)
+            return o.lr * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * progress)))
+        return o.lr
+
     def train_step(self, batch: dict) -> dict:
         self.model.train()
+        lr = self.learning_rate(self.step)
+        for group in self.opt.param_groups:
+            group["lr"] = lr * group["lr_scale"]
         out = self.model(batch["images"], batch["K"], batch["cam_from_ref_ground"], batch["frame_mask"])
         layers = [out] + (out["aux"] if self.cfg.optim.aux_loss else [])
         terms = [self.criterion(o, batch["control_points"], batch["adjacency"]) for o in layers]
@@ -98,7 +120,7 @@ class Trainer:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.optim.grad_clip)
         self.opt.step()
-        return {"loss": float(loss.detach()), **{k: float(v.detach()) for k, v in terms[0].items()}, **extra}
+        return {"loss": float(loss.detach()), "lr": lr, **{k: float(v.detach()) for k, v in terms[0].items()}, **extra}
 
     @torch.no_grad()
     def evaluate(self) -> dict:

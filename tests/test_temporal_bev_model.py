@@ -74,10 +74,28 @@ def test_outputs_become_lane_graphs_in_metres():
     assert ((g.scores >= 0) & (g.scores <= 1)).all()
 
 
-def test_wrong_image_size_is_refused():
-    model = tiny_model()
-    with pytest.raises(ValueError, match="expects 160x96"):
-        model(torch.zeros(1, 1, 3, 64, 64), torch.eye(3)[None, None], torch.eye(4)[None, None])
+def test_other_image_sizes_are_resized_with_their_intrinsics():
+    """A frame at twice the model's size, with its own K, is brought to the model's input as Camera.resized would."""
+    import torch.nn.functional as F
+
+    from lanegraph.camera import Camera
+    from lanegraph.image_encoder import fit_images_to_model
+
+    model = tiny_model().eval()
+    b = batch(0, 0, n=1)
+    big = F.interpolate(b["images"][0].float() / 255.0, size=(192, 320), mode="bilinear", align_corners=False)[None]
+    cam = Camera(b["K"][0, 0].double().numpy(), 160, 96, b["ego_from_cam"][0].double().numpy())
+    K_big = torch.from_numpy(cam.resized(320, 192).K).float()[None, None]
+    resized, K_fit = fit_images_to_model(big, K_big, (160, 96))
+    assert resized.shape == (1, 1, 3, 96, 160)
+    assert torch.allclose(K_fit, b["K"], atol=1e-4)  # back to the model-size camera
+    with torch.no_grad():
+        a = model(big, K_big, b["cam_from_ref_ground"])
+        ref = model(b["images"], b["K"], b["cam_from_ref_ground"])
+    # Up- then down-sampling is not lossless, so the outputs are close, not equal.
+    assert (a["control_points"] - ref["control_points"]).abs().max() < 0.05
+    with pytest.raises(ValueError, match="expected"):
+        model(torch.zeros(1, 1, 4, 64, 64), torch.eye(3)[None, None], torch.eye(4)[None, None])
 
 
 def test_overfits_four_synthetic_samples():
