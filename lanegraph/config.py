@@ -34,7 +34,10 @@ class ModelConfig:
     n_encoder: int = 4
     n_decoder: int = 4
     n_queries: int = 100
-    dropout: float = 0.1
+    dropout: float = 0.1  # transformer
+    neck_dropout: float = 0.5  # after the ASPP projection (DeepLab's)
+    norm: str = "batch"  # neck, BEV and heads: batch | group (see lanegraph.normalization)
+    backbone_norm: str = "batch"  # batch | group | frozen (keeps a pretrained backbone's statistics)
 
 
 @dataclass
@@ -63,6 +66,7 @@ class OptimConfig:
     backbone_lr_scale: float = 1.0  # the image backbone learns at lr × this (pretrained weights: < 1)
     aux_loss: bool = True  # supervise every decoder layer
     centerline_loss_weight: float = 0.0  # > 0: auxiliary BEV centerline loss (Ours only)
+    amp: bool = True  # on a GPU: mixed precision (bfloat16 autocast, or float16 with loss scaling)
     loss_weights: dict[str, float] = field(default_factory=lambda: {
         "class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0, "end_to_start": 1.0})
 
@@ -73,6 +77,7 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     seed: int = 0
+    deterministic: bool = False  # reproducible kernels (slower): no oneDNN convolutions on CPU, deterministic CUDA ops
     val_every: int = 1000
     checkpoint_every: int = 500
     log_every: int = 20
@@ -176,11 +181,23 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Tr
 
 
 def build_model(cfg: ModelConfig):
-    """The model a ModelConfig describes."""
+    """The model a ModelConfig describes (normalisation layers as ``norm`` / ``backbone_norm`` say)."""
+    from lanegraph.normalization import replace_batchnorm
+
+    if cfg.norm not in ("batch", "group"):
+        raise InputError(f"model.norm: expected batch or group, got {cfg.norm!r}")
+    if cfg.backbone_norm not in ("batch", "group", "frozen"):
+        raise InputError(f"model.backbone_norm: expected batch, group or frozen, got {cfg.backbone_norm!r}")
+    model = _build_model(cfg)
+    replace_batchnorm(model.encoder.backbone, cfg.backbone_norm)
+    return replace_batchnorm(model, cfg.norm, skip=(model.encoder.backbone,))
+
+
+def _build_model(cfg: ModelConfig):
     size = (cfg.image_width, cfg.image_height)
     common = dict(image_size=size, backbone=cfg.backbone, weights=cfg.weights, d_model=cfg.d_model, n_heads=cfg.n_heads,
                   ffn_dim=cfg.ffn_dim, n_encoder=cfg.n_encoder, n_decoder=cfg.n_decoder, n_queries=cfg.n_queries,
-                  dropout=cfg.dropout)
+                  dropout=cfg.dropout, neck_dropout=cfg.neck_dropout)
     if cfg.kind == "ours":
         from lanegraph.temporal_bev_model import TemporalBEVModel, default_model_fov_grid
 

@@ -93,7 +93,8 @@ class Backbone(nn.Module):
 class DeepLabNeck(nn.Module):
     """ASPP on the stride-16 features; with ``output_stride`` 8, a decoder fusing the stride-8 ones."""
 
-    def __init__(self, channels_low: int, channels_high: int, out_channels: int = 256, output_stride: int = 8) -> None:
+    def __init__(self, channels_low: int, channels_high: int, out_channels: int = 256, output_stride: int = 8,
+                 dropout: float = 0.5) -> None:
         super().__init__()
         from torchvision.models.segmentation.deeplabv3 import ASPP
 
@@ -101,6 +102,9 @@ class DeepLabNeck(nn.Module):
             raise InputError(f"output_stride: expected 8 or 16, got {output_stride}")
         self.output_stride = output_stride
         self.aspp = ASPP(channels_high, [6, 12, 18], out_channels)
+        for m in self.aspp.project:  # DeepLab's dropout after the ASPP projection (0.5 in torchvision)
+            if isinstance(m, nn.Dropout):
+                m.p = dropout
         # The image-pooling branch normalises N×C×1×1 maps: BatchNorm fails on one image (batch 1,
         # one frame), so it gets a GroupNorm instead.
         pooling = self.aspp.convs[-1]
@@ -130,10 +134,11 @@ class ImageEncoder(nn.Module):
     """Images (N, 3, H, W) in [0, 1] → features (N, out_channels, H/s, W/s), ImageNet-normalised inside."""
 
     def __init__(self, backbone: str = "resnet18", weights: str = "none", out_channels: int = 256,
-                 output_stride: int = 8) -> None:
+                 output_stride: int = 8, neck_dropout: float = 0.5) -> None:
         super().__init__()
         self.backbone = Backbone(backbone, weights)
-        self.neck = DeepLabNeck(self.backbone.channels_low, self.backbone.channels_high, out_channels, output_stride)
+        self.neck = DeepLabNeck(self.backbone.channels_low, self.backbone.channels_high, out_channels, output_stride,
+                                neck_dropout)
         self.out_channels, self.output_stride = out_channels, output_stride
         self.register_buffer("mean", torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1), persistent=False)

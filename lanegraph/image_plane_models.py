@@ -53,12 +53,12 @@ class STSUModel(nn.Module):
 
     def __init__(self, image_size: tuple[int, int] = (800, 448), backbone: str = "resnet18", weights: str = "none",
                  output_stride: int = 16, d_model: int = 256, n_heads: int = 4, ffn_dim: int = 512, n_encoder: int = 4,
-                 n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1) -> None:
+                 n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1, neck_dropout: float = 0.5) -> None:
         super().__init__()
         if d_model % 8:
             raise ValueError("d_model must be divisible by 8 (two 2-D sine embeddings of d/2)")
         self.image_size = tuple(image_size)
-        self.encoder = ImageEncoder(backbone, weights, d_model, output_stride)
+        self.encoder = ImageEncoder(backbone, weights, d_model, output_stride, neck_dropout)
         self.transformer = LaneTransformer(d_model, n_heads, ffn_dim, n_encoder, n_decoder, n_queries, dropout)
         self.heads = LaneHeads(d_model)
         self.d_model = d_model
@@ -88,10 +88,10 @@ class STETRModel(nn.Module):
 
     def __init__(self, image_size: tuple[int, int] = (800, 448), backbone: str = "resnet18", weights: str = "none",
                  output_stride: int = 16, d_model: int = 256, n_heads: int = 4, ffn_dim: int = 512, n_encoder: int = 4,
-                 n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1) -> None:
+                 n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1, neck_dropout: float = 0.5) -> None:
         super().__init__()
         self.image_size = tuple(image_size)
-        self.encoder = ImageEncoder(backbone, weights, d_model, output_stride)
+        self.encoder = ImageEncoder(backbone, weights, d_model, output_stride, neck_dropout)
         self.transformer = LaneTransformer(d_model, n_heads, ffn_dim, n_encoder, n_decoder, n_queries, dropout)
         self.heads = LaneHeads(d_model)
 

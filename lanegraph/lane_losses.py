@@ -37,6 +37,12 @@ class LaneGraphLoss:
         self.matcher = matcher or LaneMatcher()
 
     def __call__(self, outputs: dict, control_points: list[torch.Tensor], adjacency: list[torch.Tensor]) -> dict:
+        return {k: total / count.clamp_min(1e-12) if count > 0 else total
+                for k, (total, count) in self.sums_and_counts(outputs, control_points, adjacency).items()}
+
+    def sums_and_counts(self, outputs: dict, control_points: list[torch.Tensor], adjacency: list[torch.Tensor]) -> dict:
+        """Each term as (sum, count) with term = sum / count: what data-parallel training needs to
+        normalise by the counts of the whole global batch (all-reduced) instead of each process's."""
         cp = outputs["control_points"]  # (B, Q, 3, 2)
         logits = outputs["existence_logits"]  # (B, Q, 3)
         b, q = cp.shape[:2]
@@ -46,35 +52,39 @@ class LaneGraphLoss:
         for k, (qi, _) in enumerate(matches):
             classes[k, qi] = 0
         weight = torch.tensor([1.0, self.no_object_weight, 1.0], device=cp.device, dtype=cp.dtype)
-        losses = {"class": F.cross_entropy(logits.flatten(0, 1), classes.flatten(), weight=weight)}
-        pred = torch.cat([cp[k, qi] for k, (qi, _) in enumerate(matches)])  # (M, 3, 2)
-        tgt = torch.cat([targets[k][gi] for k, (_, gi) in enumerate(matches)])
-        zero = cp.sum() * 0.0
+        # Weighted cross-entropy is Σ w_y·nll / Σ w_y (as F.cross_entropy's mean).
+        out = {"class": (F.cross_entropy(logits.flatten(0, 1).float(), classes.flatten(), weight=weight.float(),
+                                         reduction="sum"), weight[classes].sum().detach().float())}
+        pred = torch.cat([cp[k, qi] for k, (qi, _) in enumerate(matches)]).float()  # (M, 3, 2)
+        tgt = torch.cat([targets[k][gi] for k, (_, gi) in enumerate(matches)]).float()
+        zero = cp.sum().float() * 0.0
+        m = torch.tensor(float(len(pred)), device=cp.device)
         if len(pred):
-            losses["control_l1"] = (pred - tgt).abs().sum((-1, -2)).mean()
             ps, ts = evaluate_bezier(pred, 50), evaluate_bezier(tgt, 50)  # (M, 50, 2)
             d = torch.cdist(ps, ts, compute_mode="donot_use_mm_for_euclid_dist")
-            losses["chamfer"] = (d.min(2).values.mean(1) + d.min(1).values.mean(1)).mean() / 2
-            losses["endpoints"] = (pred[:, [0, 2]] - tgt[:, [0, 2]]).abs().sum((-1, -2)).mean()
+            out["control_l1"] = ((pred - tgt).abs().sum((-1, -2)).sum(), m)
+            out["chamfer"] = ((d.min(2).values.mean(1) + d.min(1).values.mean(1)).sum() / 2, m)
+            out["endpoints"] = ((pred[:, [0, 2]] - tgt[:, [0, 2]]).abs().sum((-1, -2)).sum(), m)
         else:
-            losses["control_l1"] = losses["chamfer"] = losses["endpoints"] = zero
+            out["control_l1"] = out["chamfer"] = out["endpoints"] = (zero, m)
         assoc_terms, pull_terms = [], []
         for k, (qi, gi) in enumerate(matches):
             if len(qi) == 0:
                 continue
-            adj = adjacency[k].to(cp.device)[gi][:, gi].to(cp.dtype)  # (M, M) GT edges among matched queries
-            edge = outputs["edge_logits"][k][qi][:, qi]
+            adj = adjacency[k].to(cp.device)[gi][:, gi].float()  # (M, M) GT edges among matched queries
+            edge = outputs["edge_logits"][k][qi][:, qi].float()
             assoc_terms.append(F.binary_cross_entropy_with_logits(
-                edge, adj, pos_weight=torch.tensor(self.assoc_pos_weight, device=cp.device, dtype=cp.dtype)))
-            ends, starts = cp[k, qi, 2], cp[k, qi, 0]
+                edge, adj, pos_weight=torch.tensor(self.assoc_pos_weight, device=cp.device)))
+            ends, starts = cp[k, qi, 2].float(), cp[k, qi, 0].float()
             dist = torch.cdist(ends, starts)  # (M, M): end of i to start of j
-            off_diag = 1.0 - torch.eye(len(qi), device=cp.device, dtype=cp.dtype)
+            off_diag = 1.0 - torch.eye(len(qi), device=cp.device)
             pull = (dist * adj).sum() / adj.sum().clamp_min(1.0)
             push = (F.relu(self.push_margin - dist) * (1 - adj) * off_diag).sum() / ((1 - adj) * off_diag).sum().clamp_min(1.0)
             pull_terms.append(pull + push)
-        losses["assoc"] = torch.stack(assoc_terms).mean() if assoc_terms else zero
-        losses["end_to_start"] = torch.stack(pull_terms).mean() if pull_terms else zero
-        return losses
+        n = torch.tensor(float(len(assoc_terms)), device=cp.device)  # samples with matched lanes
+        out["assoc"] = (torch.stack(assoc_terms).sum() if assoc_terms else zero, n)
+        out["end_to_start"] = (torch.stack(pull_terms).sum() if pull_terms else zero, n)
+        return out
 
 
 def weighted_total(losses: dict, weights: dict = DEFAULT_LOSS_WEIGHTS) -> torch.Tensor:

@@ -54,7 +54,7 @@ class TemporalBEVModel(nn.Module):
         self, image_size: tuple[int, int] = (800, 448), backbone: str = "resnet18", weights: str = "none",
         feature_channels: int = 128, output_stride: int = 8, fov_grid: BEVGrid | None = None,
         aggregation: str = "max", d_model: int = 256, n_heads: int = 4, ffn_dim: int = 512, n_encoder: int = 4,
-        n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1, bev_downsample: int = 4,
+        n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1, neck_dropout: float = 0.5, bev_downsample: int = 4,
         visibility: VisibilityLimits = VisibilityLimits(min_depth_m=0.5, min_depression_deg=1.0, max_range_m=70.0),
     ) -> None:
         super().__init__()
@@ -66,7 +66,7 @@ class TemporalBEVModel(nn.Module):
         self.fov_grid = fov_grid or default_model_fov_grid()
         self.aggregation = aggregation
         self.visibility = visibility
-        self.encoder = ImageEncoder(backbone, weights, feature_channels, output_stride)
+        self.encoder = ImageEncoder(backbone, weights, feature_channels, output_stride, neck_dropout)
         self.frame_block = ResidualBlock(feature_channels)
         stages: list[nn.Module] = []
         c = feature_channels

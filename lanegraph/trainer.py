@@ -4,12 +4,20 @@ Batches are drawn in a seeded, scene-grouped order (epoch e uses the permutation
 counted by samples consumed, so a resumed run sees exactly the batches an uninterrupted one would.
 Checkpoints (``last`` every ``checkpoint_every`` steps, ``best`` by validation M-F) hold the model,
 the optimizer state, the step and the torch RNG state.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1) the model is wrapped in DistributedDataParallel (NCCL on
+GPUs, gloo on CPUs); each of the W processes takes its ``batch_size`` share of a global batch of
+W × batch_size samples, and every loss term is normalised by its count over the whole global batch,
+so W processes make the update one process makes on the combined batch (exactly, when the
+normalisation layers do not use batch statistics: ``model.norm=group``). Process 0 validates, logs
+and writes checkpoints. On a GPU, ``optim.amp`` trains in mixed precision.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -17,7 +25,7 @@ from pathlib import Path
 import torch
 
 from lanegraph.checkpoint import read_checkpoint, save_checkpoint
-from lanegraph.config import TrainConfig, build_model, config_to_dict
+from lanegraph.config import TrainConfig, build_model, config_from_dict, config_to_dict
 from lanegraph.errors import InputError
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, collate_samples, open_sequences
@@ -45,10 +53,45 @@ def _restore_optimizer(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tens
     opt.load_state_dict(sd)
 
 
+def _init_distributed() -> tuple[int, int, int]:
+    """(world size, rank, local rank) from torchrun's environment; initialises the process group once."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 1, 0, 0
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return world, dist.get_rank(), int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    out = {}
+    for k, v in batch.items():
+        if isinstance(v, torch.Tensor):
+            out[k] = v.to(device, non_blocking=True)
+        elif isinstance(v, list) and v and isinstance(v[0], torch.Tensor):
+            out[k] = [x.to(device, non_blocking=True) for x in v]
+        else:
+            out[k] = v
+    return out
+
+
 class Trainer:
-    def __init__(self, cfg: TrainConfig, out_dir: str | Path) -> None:
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, device: str | None = None) -> None:
         self.cfg, self.out = cfg, Path(out_dir)
-        self.out.mkdir(parents=True, exist_ok=True)
+        self.world, self.rank, local_rank = _init_distributed()
+        if self.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+        if device is None:
+            device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        if cfg.deterministic:
+            # oneDNN picks convolution algorithms by batch size: the same sample then gives slightly
+            # different numbers in a batch of 1 and of 2 (enough to flip near-tied Hungarian matches).
+            torch.backends.mkldnn.enabled = False
+            torch.use_deterministic_algorithms(True, warn_only=True)
+            os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
         torch.manual_seed(cfg.seed)
         d = cfg.data
         self.train_set = LaneGraphDataset(open_sequences(d.train, "train", d.train_limit),
@@ -57,7 +100,17 @@ class Trainer:
                                         FrameSampling(d.past, d.future, spacing_s=d.eval_spacing_s), seed=cfg.seed)
         if not len(self.train_set):
             raise InputError(f"data.train: {d.train} has no labelled frames")
-        self.model = build_model(cfg.model)
+        self.model = build_model(cfg.model).to(self.device)
+        self.net: torch.nn.Module = self.model  # what the training step calls (the DDP wrapper when distributed)
+        if self.world > 1:
+            from torch.nn.parallel import DistributedDataParallel
+
+            if self.device.type == "cuda":
+                self.model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(self.model)
+            # Not every output feeds every loss (the centerline head without its loss): let DDP skip them.
+            self.net = DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda"
+                                               else None, find_unused_parameters=True)
+            torch.manual_seed(cfg.seed + 1000 * self.rank)  # different dropout per process
         o = cfg.optim
         if o.schedule not in ("constant", "cosine"):
             raise InputError(f"optim.schedule: expected constant or cosine, got {o.schedule!r}")
@@ -66,6 +119,10 @@ class Trainer:
         rest = [p for p in self.model.parameters() if id(p) not in ids]
         groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": backbone, "lr_scale": o.backbone_lr_scale}] if backbone else [])
         self.opt = torch.optim.AdamW(groups, lr=o.lr, weight_decay=o.weight_decay)
+        self.amp_dtype = None
+        if o.amp and self.device.type == "cuda":
+            self.amp_dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16)
         self.criterion = LaneGraphLoss()
         self.step = 0
         self.best = -1.0
@@ -80,9 +137,11 @@ class Trainer:
         return self._orders[epoch]
 
     def _batch(self, step: int) -> dict:
+        """This process's share of the global batch of ``step`` (samples counted over all processes)."""
         b, n = self.cfg.optim.batch_size, len(self.train_set)
+        first = (step * self.world + self.rank) * b
         items = []
-        for c in range(step * b, (step + 1) * b):
+        for c in range(first, first + b):
             epoch, pos = divmod(c, n)
             self.train_set.set_epoch(epoch)
             items.append(self.train_set[self._order(epoch)[pos]])
@@ -100,41 +159,67 @@ class Trainer:
             return o.lr * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * progress)))
         return o.lr
 
+    def _normalised_terms(self, sums_and_counts: dict) -> dict:
+        """(sum, count) per term → sum / count over the global batch, scaled by W because DDP averages gradients."""
+        names = list(sums_and_counts)
+        counts = torch.stack([sums_and_counts[k][1].detach().float() for k in names])
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.all_reduce(counts)
+        return {k: (sums_and_counts[k][0] * self.world / counts[i] if counts[i] > 0 else sums_and_counts[k][0])
+                for i, k in enumerate(names)}
+
     def train_step(self, batch: dict) -> dict:
-        self.model.train()
+        self.net.train()
         lr = self.learning_rate(self.step)
         for group in self.opt.param_groups:
             group["lr"] = lr * group["lr_scale"]
-        out = self.model(batch["images"], batch["K"], batch["cam_from_ref_ground"], batch["frame_mask"])
+        batch = _to_device(batch, self.device)
+        with torch.autocast(self.device.type, dtype=self.amp_dtype or torch.float32, enabled=self.amp_dtype is not None):
+            out = self.net(batch["images"], batch["K"], batch["cam_from_ref_ground"], batch["frame_mask"])
         layers = [out] + (out["aux"] if self.cfg.optim.aux_loss else [])
-        terms = [self.criterion(o, batch["control_points"], batch["adjacency"]) for o in layers]
+        terms = [self._normalised_terms(self.criterion.sums_and_counts(o, batch["control_points"], batch["adjacency"]))
+                 for o in layers]
         loss = sum(weighted_total(t, self.cfg.optim.loss_weights) for t in terms)
         extra = {}
         if self.cfg.optim.centerline_loss_weight > 0 and "centerline_logits" in out:
             from lanegraph.temporal_bev_model import centerline_loss
 
-            bev = centerline_loss(out["centerline_logits"], batch["centerlines"], self.model.fov_grid)
+            # A mean over the same number of cells per sample: equal shares average exactly across processes.
+            bev = centerline_loss(out["centerline_logits"].float(), batch["centerlines"], self.model.fov_grid)
             loss = loss + self.cfg.optim.centerline_loss_weight * bev
-            extra["centerline"] = float(bev.detach())
+            extra["centerline"] = bev.detach()
         self.opt.zero_grad(set_to_none=True)
-        loss.backward()
+        self.scaler.scale(loss).backward()
+        self.scaler.unscale_(self.opt)
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.optim.grad_clip)
-        self.opt.step()
-        return {"loss": float(loss.detach()), "lr": lr, **{k: float(v.detach()) for k, v in terms[0].items()}, **extra}
+        self.scaler.step(self.opt)
+        self.scaler.update()
+        logged = {"loss": loss.detach(), **{k: v.detach() for k, v in terms[0].items()}, **extra}
+        values = torch.stack([v.float() for v in logged.values()])
+        if self.world > 1:  # log the global batch's values, not process 0's share
+            import torch.distributed as dist
+
+            dist.all_reduce(values)
+            values /= self.world
+        return {"loss": float(values[0]), "lr": lr, **{k: float(v) for k, v in zip(list(logged)[1:], values[1:].tolist())}}
 
     @torch.no_grad()
     def evaluate(self) -> dict:
         self.model.eval()
         metrics = STSUMetrics()
         for i in range(len(self.val_set)):
-            s = collate_samples([self.val_set[i]])
+            s = _to_device(collate_samples([self.val_set[i]]), self.device)
             graph = outputs_to_lane_graphs(self.model(s["images"], s["K"], s["cam_from_ref_ground"], s["frame_mask"]))[0]
-            adj = s["adjacency"][0]
-            metrics.update(graph, LaneGraph(s["control_points"][0].double().numpy(), edges=torch.nonzero(adj).numpy()))
+            adj = s["adjacency"][0].cpu()
+            metrics.update(graph, LaneGraph(s["control_points"][0].cpu().double().numpy(), edges=torch.nonzero(adj).numpy()))
         return metrics.compute()
 
     # ----------------------------------------------------------- checkpoints
     def save(self, name: str, extra_meta: dict | None = None) -> None:
+        if self.rank != 0:
+            return
         tensors = _optimizer_tensors(self.opt)
         tensors["rng/torch"] = torch.get_rng_state()
         save_checkpoint(self.out / name, self.model, self.cfg, {"step": self.step, "best_M-F": self.best, **(extra_meta or {})},
@@ -145,11 +230,13 @@ class Trainer:
         if not last.exists():
             return False
         meta, tensors = read_checkpoint(last)
-        if meta["config"] != config_to_dict(self.cfg):
+        # Compare with the defaults filled in, so a key added to the config since then is no difference.
+        if config_to_dict(config_from_dict(meta["config"], str(last))) != config_to_dict(self.cfg):
             raise InputError(f"{last}: saved with a different config; resume with the same config or another --out")
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model/")})
         _restore_optimizer(self.opt, tensors)
-        torch.set_rng_state(tensors["extra/rng/torch"])
+        if self.world == 1:  # other processes keep their own (seeded) dropout streams
+            torch.set_rng_state(tensors["extra/rng/torch"])
         self.step = int(meta["metadata"]["step"])
         self.best = float(meta["metadata"]["best_M-F"])
         return True
@@ -158,9 +245,10 @@ class Trainer:
         """Train up to ``optim.steps`` (or ``stop_after`` more steps, saving ``last`` when stopping early)."""
         from tqdm import tqdm
 
-        log = (self.out / "log.jsonl").open("a", encoding="utf-8")
+        main = self.rank == 0
+        log = (self.out / "log.jsonl").open("a", encoding="utf-8") if main else None
         cfg = self.cfg
-        bar = tqdm(total=cfg.optim.steps, initial=self.step, disable=not progress, file=sys.stderr, desc="train")
+        bar = tqdm(total=cfg.optim.steps, initial=self.step, disable=not (progress and main), file=sys.stderr, desc="train")
         t0 = time.time()
         end = cfg.optim.steps if stop_after is None else min(cfg.optim.steps, self.step + stop_after)
         try:
@@ -169,19 +257,29 @@ class Trainer:
                 self.step += 1
                 bar.update(1)
                 bar.set_postfix(loss=f"{stats['loss']:.3f}")
-                if self.step % cfg.log_every == 0 or self.step == end:
+                if main and (self.step % cfg.log_every == 0 or self.step == end):
                     log.write(json.dumps({"step": self.step, "time_s": round(time.time() - t0, 2), **stats}) + "\n")
                     log.flush()
                 if self.step % cfg.val_every == 0 or self.step == cfg.optim.steps:
-                    result = self.evaluate()
-                    log.write(json.dumps({"step": self.step, "val": {k: result[k] for k in ("M-F", "Detect", "C-F")}}) + "\n")
-                    log.flush()
-                    if result["M-F"] > self.best:
-                        self.best = result["M-F"]
-                        self.save("best", {"val": {k: result[k] for k in ("M-F", "Detect", "C-F")}})
+                    if main:
+                        result = self.evaluate()
+                        val = {k: result[k] for k in ("M-F", "Detect", "C-F")}
+                        log.write(json.dumps({"step": self.step, "val": val}) + "\n")
+                        log.flush()
+                        if result["M-F"] > self.best:
+                            self.best = result["M-F"]
+                            self.save("best", {"val": val})
+                    self._barrier()  # the others wait for process 0's validation
                 if self.step % cfg.checkpoint_every == 0 or self.step in (cfg.optim.steps, end):
                     self.save("last")
         finally:
             bar.close()
-            log.close()
+            if log is not None:
+                log.close()
         return {"step": self.step, "best_M-F": self.best}
+
+    def _barrier(self) -> None:
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()

@@ -74,3 +74,52 @@ def test_eval_command_scores_a_checkpoint(data, tmp_path):
     res = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "nope.json"),
                           "--data", str(data)], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "nope.json: file not found" in res.stderr and "Traceback" not in res.stderr
+
+
+def _weights(run_dir):
+    from lanegraph.checkpoint import read_checkpoint
+
+    _, tensors = read_checkpoint(run_dir / "last.json")
+    return {k: v for k, v in tensors.items() if k.startswith("model/")}
+
+
+def test_ddp_with_two_processes_makes_the_update_of_one_process_on_the_combined_batch(data, tmp_path):
+    """torchrun with 2 CPU processes (gloo), batch 1 each == 1 process, batch 2.
+
+    Normalisation without batch statistics (GroupNorm), no dropout, and deterministic kernels: an
+    untrained model's queries are near-identical, so float noise between a batch of 1 and of 2
+    would otherwise flip Hungarian matches and the comparison would test that noise, not DDP.
+    """
+    import os
+    import subprocess
+    import sys
+
+    common = [f"data.train={data}", f"data.val={data}", "data.val_limit=1", "model.image_width=160", "model.image_height=96",
+              "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=2",
+              "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
+              "model.dropout=0.0", "model.neck_dropout=0.0", "model.norm=group", "model.backbone_norm=group", "optim.steps=2",
+              "optim.centerline_loss_weight=1.0", "val_every=100", "log_every=1", "deterministic=true"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m",
+                          "lanegraph", "train", "--out", str(tmp_path / "two"), "--quiet", *common, "optim.batch_size=1"],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert two.returncode == 0, two.stderr[-3000:]
+    one = subprocess.run([sys.executable, "-m", "lanegraph", "train", "--out", str(tmp_path / "one"), "--quiet", *common,
+                          "optim.batch_size=2"], capture_output=True, text=True, timeout=600, env=env)
+    assert one.returncode == 0, one.stderr[-3000:]
+    a, b = _weights(tmp_path / "two"), _weights(tmp_path / "one")
+    assert a.keys() == b.keys()
+    for k in a:
+        x, y = a[k], b[k]
+        if k.endswith("in_proj_bias"):
+            # The key bias cancels in the softmax: its gradient is zero up to rounding, which Adam's
+            # first steps (update ≈ lr·sign(g)) blow up to ±lr. Compare the query and value parts.
+            d = x.shape[0] // 3
+            x, y = torch.cat([x[:d], x[2 * d:]]), torch.cat([y[:d], y[2 * d:]])
+        torch.testing.assert_close(x, y, rtol=1e-4, atol=2e-6, msg=k)
+    # The two steps changed the weights (the comparison is not between two untouched models).
+    init = Trainer(load_config(None, [*common, "optim.batch_size=2"]), tmp_path / "init").model.state_dict()
+    moved = sum(not torch.allclose(init[k[6:]], b[k]) for k in b if k[6:] in init)
+    assert moved > 10
+    losses_two = _losses(tmp_path / "two")
+    assert losses_two == pytest.approx(_losses(tmp_path / "one"), rel=1e-4)
