@@ -17,23 +17,26 @@ from lanegraph.errors import InputError
 
 # Subcommands of DESIGN §5 that later releases fill in, with what each will do.
 _PLANNED = {
-    "predict": "run a checkpoint on a sequence, an image folder or a video with poses",
     "prepare": "prepare nuScenes or Argoverse 2 for training",
     "export": "export a checkpoint to ONNX",
 }
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from lanegraph.example_scene import write_example
+    if args.example:
+        from lanegraph.example_scene import write_example
 
-    paths = write_example(args.out)
-    for name, path in paths.items():
-        print(f"{name}: {path}", file=sys.stderr)
-    print(
-        "note: this release draws the built-in example scene through the geometry pipeline; the demo of a "
-        "trained model arrives with the model.",
-        file=sys.stderr,
-    )
+        for name, path in write_example(args.out).items():
+            print(f"{name}: {path}", file=sys.stderr)
+        return 0
+    from lanegraph.demo import run_demo
+
+    result = run_demo(args.out, args.checkpoint, args.seed, args.duration, progress=not args.quiet)
+    print(f"lanegraph demo: {result['samples']} keyframes of a fresh synthetic clip (seed {result['clip_seed']}) "
+          f"in {result['seconds']} s: M-F {100 * result['M-F']:.1f} %, Detect {100 * result['Detect']:.1f} %, "
+          f"C-F {100 * result['C-F']:.1f} %", file=sys.stderr)
+    for name, path in result["written"].items():
+        print(f"  {name}: {path}", file=sys.stderr)
     return 0
 
 
@@ -86,12 +89,33 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     from lanegraph.evaluation import evaluate_checkpoint
 
+    from lanegraph.prediction import PostMergeThresholds
+
+    thresholds = PostMergeThresholds(args.pm_prob, args.pm_direction, args.pm_distance)
     result = evaluate_checkpoint(args.checkpoint, args.data, args.split, args.past, args.future, args.spacing,
-                                 args.limit, args.predictions, progress=not args.quiet)
+                                 args.limit, args.predictions, progress=not args.quiet, method=args.method,
+                                 postmerge_thresholds=thresholds)
     if args.json:
         print(json.dumps(result))
     else:
         _print_metrics(result)
+    return 0
+
+
+def _cmd_predict(args: argparse.Namespace) -> int:
+    import json
+
+    from lanegraph.prediction import run_prediction
+
+    result = run_prediction(args.checkpoint, args.input, args.out, args.past, args.future, args.spacing, args.method,
+                            args.every, args.max_pictures, args.split, progress=not args.quiet)
+    print(f"lanegraph predict: {result['samples']} lane graphs in {result['predictions']}, {result['pictures']} "
+          f"pictures in {args.out}/pictures", file=sys.stderr)
+    if args.json:
+        print(json.dumps(result))
+    elif "metrics" in result:
+        print("the input has labels; scores of the predicted frames:")
+        _print_metrics(result["metrics"])
     return 0
 
 
@@ -165,9 +189,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"lanegraph {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    demo = sub.add_parser("demo", help="the main job on the embedded default; writes pictures", description=(
-        "Run the main job on the built-in default and write its pictures and files."))
+    demo = sub.add_parser("demo", help="the shipped model on a fresh synthetic clip; writes pictures and metrics",
+                          description="Generate a synthetic clip no model has seen, predict its keyframes with the "
+                          "shipped checkpoint, score them against the clip's exact labels and draw them.")
     demo.add_argument("--out", default="lanegraph-demo", help="output folder (default: %(default)s)")
+    demo.add_argument("--checkpoint", help="another checkpoint than the shipped checkpoints/synthetic.json")
+    demo.add_argument("--seed", type=int, default=7_000_000, help="seed of the synthetic clip (default: %(default)s)")
+    demo.add_argument("--duration", type=float, default=12.0, help="seconds of clip (default: %(default)s)")
+    demo.add_argument("--example", action="store_true",
+                      help="instead, draw the built-in example scene through the geometry alone (no model)")
+    demo.add_argument("--quiet", action="store_true", help="no progress bar")
     demo.set_defaults(func=_cmd_demo)
 
     synth = sub.add_parser("synth", help="generate synthetic driving sequences in the dataset format",
@@ -206,9 +237,38 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--spacing", type=float, default=2.0, help="seconds between frames (default: %(default)s)")
     ev.add_argument("--limit", type=int, help="only the first N sequences")
     ev.add_argument("--predictions", metavar="JSONL", help="also write the predictions")
+    ev.add_argument("--method", choices=["model", "postmerge"], default="model",
+                    help="model: all frames into the model; postmerge: each frame alone, graphs merged (default: %(default)s)")
+    from lanegraph.prediction import PostMergeThresholds
+
+    pm = PostMergeThresholds()
+    ev.add_argument("--pm-prob", type=float, default=pm.prob, help="postmerge: existence threshold (default: %(default)s)")
+    ev.add_argument("--pm-direction", type=float, default=pm.direction,
+                    help="postmerge: minimum cosine between lane directions (default: %(default)s)")
+    ev.add_argument("--pm-distance", type=float, default=pm.distance_m,
+                    help="postmerge: metres within which points count as shared (default: %(default)s)")
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--quiet", action="store_true")
     ev.set_defaults(func=_cmd_eval)
+
+    pr = sub.add_parser("predict", help="run a checkpoint on a sequence or image folder; lane graphs + pictures",
+                        description="Predict the lane graph of frames of INPUT: a dataset folder (DESIGN 4.2), one "
+                        "sequence folder, an image folder with camera.json and poses.jsonl (lines {\"image\", "
+                        "\"timestamp_s\", \"world_from_ego\"}), or synthetic:<split>. Writes OUT/predictions.jsonl and "
+                        "OUT/pictures/*.png (the graph in the camera image beside its BEV plot).")
+    pr.add_argument("--checkpoint", required=True, help="checkpoint (NAME.json / NAME.safetensors)")
+    pr.add_argument("--input", required=True, help="dataset, sequence or image folder, or synthetic:<split>")
+    pr.add_argument("--out", required=True, help="output folder")
+    pr.add_argument("--split", help="dataset folder: only this split")
+    pr.add_argument("--past", type=int, help="frames before the reference (default: the checkpoint's)")
+    pr.add_argument("--future", type=int, help="frames after the reference (default: the checkpoint's)")
+    pr.add_argument("--spacing", type=float, help="seconds between frames (default: the checkpoint's)")
+    pr.add_argument("--method", choices=["model", "postmerge"], default="model")
+    pr.add_argument("--every", type=int, help="predict every N-th frame (default: the keyframes, else every frame)")
+    pr.add_argument("--max-pictures", type=int, default=50, help="pictures at most, spread over the frames (default: %(default)s)")
+    pr.add_argument("--json", action="store_true")
+    pr.add_argument("--quiet", action="store_true")
+    pr.set_defaults(func=_cmd_predict)
 
     score = sub.add_parser("score", help="score predicted lane graphs against ground truth (M-F, Detect, C-F)",
                            description="STSU's metrics (DESIGN 6) over two lane-graph files (JSON or JSON Lines), "

@@ -12,21 +12,27 @@ from lanegraph.lane_graph import LaneGraph
 from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples, open_sequences
 from lanegraph.lane_graph_files import write_lane_graphs
 from lanegraph.stsu_metrics import score_graphs
-from lanegraph.temporal_bev_model import outputs_to_lane_graphs
+from lanegraph.errors import InputError
+from lanegraph.prediction import PostMergeThresholds, predict_postmerge, predict_sample
 
 
 @torch.no_grad()
 def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", past: int = 1, future: int = 1,
                         spacing_s: float = 2.0, limit: int | None = None, predictions_out: str | Path | None = None,
-                        progress: bool = True) -> dict:
+                        progress: bool = True, method: str = "model",
+                        postmerge_thresholds: PostMergeThresholds = PostMergeThresholds()) -> dict:
     """Predict every labelled frame of ``data`` (a §4.2 folder or ``synthetic:<split>``) and score it.
 
     Frames are taken ``spacing_s`` apart (``past`` before, ``future`` after the reference); requested
-    frames outside a sequence are left out. Predictions (every query, every pair) go to
-    ``predictions_out`` as JSON Lines when given.
+    frames outside a sequence are left out. ``method`` "model" gives them all to the model;
+    "postmerge" predicts each frame alone and merges the graphs (the paper's PostMerge baseline, for
+    single-frame models). Predictions (every query, every pair) go to ``predictions_out`` as JSON
+    Lines when given.
     """
     from tqdm import tqdm
 
+    if method not in ("model", "postmerge"):
+        raise InputError(f"--method: expected model or postmerge, got {method!r}")
     model, _, _ = load_model(checkpoint)
     model.eval()
     seqs = open_sequences(data, split, limit)
@@ -34,13 +40,13 @@ def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", p
     preds, gts = [], []
     for i in tqdm(range(len(ds)), desc="eval", disable=not progress, file=sys.stderr):
         s = collate_samples([ds[i]])
-        out = model(s["images"], s["K"], s["cam_from_ref_ground"], s["frame_mask"])
-        preds.append(outputs_to_lane_graphs(out, sample_ids=s["sample_id"])[0])
+        preds.append(predict_sample(model, s) if method == "model" else predict_postmerge(model, s, postmerge_thresholds))
         adj = s["adjacency"][0]
         gts.append(LaneGraph(s["control_points"][0].double().numpy(), edges=torch.nonzero(adj).numpy(),
                              sample_id=s["sample_id"][0]))
     if predictions_out is not None:
         write_lane_graphs(predictions_out, preds)
     result = score_graphs(gts, preds)
-    result.update({"frames": {"past": past, "future": future, "spacing_s": spacing_s}, "data": data, "split": split})
+    result.update({"frames": {"past": past, "future": future, "spacing_s": spacing_s}, "data": data, "split": split,
+                   "method": method})
     return result

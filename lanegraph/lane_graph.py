@@ -8,6 +8,8 @@ The JSON object of DESIGN §4.1 is :meth:`LaneGraph.to_dict` / :meth:`LaneGraph.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -114,6 +116,15 @@ class LaneGraph:
     def thresholded(self, exist_thresh: float) -> "LaneGraph":
         """Lanes with existence above ``exist_thresh`` (strictly), their edges kept."""
         return self.subgraph(self.scores > exist_thresh)
+
+    def decided(self, exist_thresh: float = 0.3, edge_thresh: float = 0.4) -> "LaneGraph":
+        """The graph as a decision: lanes with existence above ``exist_thresh``, and among them the
+        edges (other than self-loops) with probability at least ``edge_thresh`` — the metrics' defaults."""
+        kept = self.thresholded(exist_thresh)
+        if len(kept.edges):
+            ok = (kept.edge_scores >= edge_thresh) & (kept.edges[:, 0] != kept.edges[:, 1])
+            kept = dataclasses.replace(kept, edges=kept.edges[ok], edge_scores=kept.edge_scores[ok])
+        return kept
 
     # ------------------------------------------------------------- JSON
     def to_dict(self) -> dict:

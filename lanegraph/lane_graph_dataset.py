@@ -25,6 +25,7 @@ from lanegraph.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.bev_raster import rasterize_centerlines
 from lanegraph.bev_warp import cam_from_reference_ground
 from lanegraph.errors import InputError
+from lanegraph.lane_graph import LaneGraph
 from lanegraph.sequence_format import Sequence, open_split
 
 
@@ -79,16 +80,24 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         sampling: which frames accompany each reference frame.
         grid: the BEV target grid (for the centerline raster).
         seed: random offsets are drawn from (seed, epoch, index), so runs are reproducible.
+        positions: reference frames per sequence (positions in its frame list) instead of its labelled
+            frames — for prediction, where frames need no label (their samples then carry an empty
+            ground truth and ``labelled`` False).
     """
 
     def __init__(self, sequences: Seq[Sequence], sampling: FrameSampling = FrameSampling(), grid: BEVGrid = TARGET_GRID,
-                 seed: int = 0) -> None:
+                 seed: int = 0, positions: Seq[Seq[int]] | None = None) -> None:
         self.sequences = list(sequences)
         self.sampling = sampling
         self.grid = grid
         self.seed = seed
         self.epoch = 0
-        self.index = [(si, pos) for si, seq in enumerate(self.sequences) for pos in _labelled_positions(seq)]
+        self.require_labels = positions is None
+        if positions is None:
+            positions = [_labelled_positions(seq) for seq in self.sequences]
+        elif len(positions) != len(self.sequences):
+            raise ValueError("positions: expected one list per sequence")
+        self.index = [(si, int(pos)) for si, ps in enumerate(positions) for pos in ps]
         self._warned_missing = False
 
     def __len__(self) -> int:
@@ -127,7 +136,7 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         - ``cam_from_ref_ground`` (T, 4, 4) float32: reference cam-ground → each frame's camera
         - ``offsets_s`` (T,) times relative to the reference
         - ``control_points`` (G, 3, 2) metres, ``adjacency`` (G, G) bool, ``centerlines`` (Y, X) uint8
-        - ``sample_id``, ``missing`` (requested frames not available)
+        - ``sample_id``, ``missing`` (requested frames not available), ``labelled``
         """
         si, ref_pos = self.index[item]
         seq = self.sequences[si]
@@ -140,8 +149,11 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         poses = np.stack([seq.frames[p].world_from_ego for p in positions])
         images = np.stack([seq.image(p) for p in positions])  # (T, H, W, 3)
         graph = seq.label(ref_pos)
+        labelled = graph is not None
         if graph is None:
-            raise InputError(f"{seq.name}: frame {seq.frames[ref_pos].index} has no label")
+            if self.require_labels:
+                raise InputError(f"{seq.name}: frame {seq.frames[ref_pos].index} has no label")
+            graph = LaneGraph.empty(f"{seq.name}/{seq.frames[ref_pos].index}")
         cam_from_ref = cam_from_reference_ground(cam.ego_from_cam, poses, seq.frames[ref_pos].world_from_ego)
         t_ref = seq.frames[ref_pos].timestamp_s
         return {
@@ -157,6 +169,7 @@ class LaneGraphDataset(torch.utils.data.Dataset):
             "centerlines": torch.from_numpy(rasterize_centerlines(graph, self.grid)),
             "sample_id": graph.sample_id,
             "missing": missing,
+            "labelled": labelled,
         }
 
 
@@ -181,7 +194,7 @@ def collate_samples(samples: list[dict]) -> dict:
     out["ego_from_cam"] = torch.stack([s["ego_from_cam"] for s in samples])
     out["ref"] = torch.tensor([s["ref"] for s in samples])
     out["centerlines"] = torch.stack([s["centerlines"] for s in samples])
-    for key in ("control_points", "adjacency", "sample_id", "missing"):
+    for key in ("control_points", "adjacency", "sample_id", "missing", "labelled"):
         out[key] = [s[key] for s in samples]
     return out
 

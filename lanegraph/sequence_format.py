@@ -124,16 +124,20 @@ def _field(obj: dict, key: str, where: str, kind: type | tuple[type, ...]):
 
 
 class DiskSequence:
-    """A sequence folder of the §4.2 layout, validated on opening; images are read on demand."""
+    """A sequence folder of the §4.2 layout, validated on opening; images are read on demand.
 
-    def __init__(self, folder: str | os.PathLike) -> None:
+    ``frames_file`` names the frame list (``poses.jsonl`` for a plain image folder); a frame without
+    ``index`` gets its line's place (0, 1, …).
+    """
+
+    def __init__(self, folder: str | os.PathLike, frames_file: str = "frames.jsonl") -> None:
         self.folder = Path(folder)
         self.name = self.folder.name
         if not self.folder.is_dir():
             raise InputError(f"{self.folder}: sequence folder not found")
         cam_path = self.folder / "camera.json"
         self.camera = Camera.from_dict(read_json_file(cam_path), str(cam_path))
-        frames_path = self.folder / "frames.jsonl"
+        frames_path = self.folder / frames_file
         self.frames: list[FrameInfo] = []
         self._images: list[str] = []
         last_t = -math.inf
@@ -142,7 +146,7 @@ class DiskSequence:
             where = f"{frames_path}:{line_no}"
             if not isinstance(obj, dict):
                 raise InputError(f"{where}: expected a JSON object")
-            index = _field(obj, "index", where, int)
+            index = _field(obj, "index", where, int) if "index" in obj else len(self.frames)
             t = _field(obj, "timestamp_s", where, (int, float))
             image = _field(obj, "image", where, str)
             keyframe = _field(obj, "keyframe", where, bool) if "keyframe" in obj else False

@@ -93,7 +93,9 @@ class TemporalBEVModel(nn.Module):
         return out, count
 
     def forward(self, images: torch.Tensor, K: torch.Tensor, cam_from_ref_ground: torch.Tensor,
-                frame_mask: torch.Tensor | None = None) -> dict:
+                frame_mask: torch.Tensor | None = None, ref: torch.Tensor | None = None) -> dict:
+        """``ref`` (the reference's place among the frames) is accepted for a common call signature but
+        not needed: ``cam_from_ref_ground`` already ties every frame to the reference."""
         b, t = images.shape[:2]
         images, K = fit_images_to_model(images, K, self.image_size)
         feats = self.encoder(images.flatten(0, 1))  # (B·T, C, H/s, W/s)

@@ -31,7 +31,7 @@ from lanegraph.lane_graph import LaneGraph
 from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, collate_samples, open_sequences
 from lanegraph.lane_losses import LaneGraphLoss, weighted_total
 from lanegraph.stsu_metrics import STSUMetrics
-from lanegraph.temporal_bev_model import outputs_to_lane_graphs
+from lanegraph.prediction import predict_sample
 
 
 def _optimizer_tensors(opt: torch.optim.Optimizer) -> dict[str, torch.Tensor]:
@@ -177,7 +177,7 @@ class Trainer:
             group["lr"] = lr * group["lr_scale"]
         batch = _to_device(batch, self.device)
         with torch.autocast(self.device.type, dtype=self.amp_dtype or torch.float32, enabled=self.amp_dtype is not None):
-            out = self.net(batch["images"], batch["K"], batch["cam_from_ref_ground"], batch["frame_mask"])
+            out = self.net(batch["images"], batch["K"], batch["cam_from_ref_ground"], batch["frame_mask"], ref=batch["ref"])
         layers = [out] + (out["aux"] if self.cfg.optim.aux_loss else [])
         terms = [self._normalised_terms(self.criterion.sums_and_counts(o, batch["control_points"], batch["adjacency"]))
                  for o in layers]
@@ -211,7 +211,7 @@ class Trainer:
         metrics = STSUMetrics()
         for i in range(len(self.val_set)):
             s = _to_device(collate_samples([self.val_set[i]]), self.device)
-            graph = outputs_to_lane_graphs(self.model(s["images"], s["K"], s["cam_from_ref_ground"], s["frame_mask"]))[0]
+            graph = predict_sample(self.model, s)
             adj = s["adjacency"][0].cpu()
             metrics.update(graph, LaneGraph(s["control_points"][0].cpu().double().numpy(), edges=torch.nonzero(adj).numpy()))
         return metrics.compute()

@@ -23,8 +23,8 @@ def test_help_lists_every_subcommand_and_version():
     assert res.returncode == 0 and res.stdout.strip() == f"lanegraph {__version__}"
 
 
-def test_demo_writes_pictures_and_a_valid_lane_graph(tmp_path):
-    res = _run("demo", "--out", str(tmp_path))
+def test_demo_example_writes_pictures_and_a_valid_lane_graph(tmp_path):
+    res = _run("demo", "--example", "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
     for name in ("example_bev.png", "example_camera.png", "example_lane_graph.json"):
         assert (tmp_path / name).stat().st_size > 0
@@ -32,7 +32,20 @@ def test_demo_writes_pictures_and_a_valid_lane_graph(tmp_path):
     assert data["frame"] == "cam_ground" and len(data["lanes"]) > 5 and data["edges"]
 
 
-@pytest.mark.parametrize("name", ["predict", "prepare", "export"])
+def test_demo_runs_a_checkpoint_on_a_fresh_clip(tiny_checkpoint, tmp_path):
+    res = _run("demo", "--checkpoint", str(tiny_checkpoint), "--out", str(tmp_path), "--duration", "3", "--quiet")
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["samples"] == 7 and 0 <= metrics["M-F"] <= 1 and metrics["frames"]["spacing_s"] == 1.0
+    assert len(list((tmp_path / "pictures").glob("*.png"))) == 7 and (tmp_path / "demo.png").stat().st_size > 0
+    from lanegraph.lane_graph_files import read_lane_graphs
+
+    assert len(read_lane_graphs(tmp_path / "predictions.jsonl")) == len(read_lane_graphs(tmp_path / "ground_truth.jsonl")) == 7
+    res = _run("demo", "--checkpoint", str(tmp_path / "none.json"), "--out", str(tmp_path / "x"))
+    assert res.returncode == 2 and "checkpoint not found" in res.stderr and "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("name", ["prepare", "export"])
 def test_planned_commands_fail_with_one_clear_line(name, capsys):
     assert main([name, "--anything"]) == 2
     err = capsys.readouterr().err.strip()

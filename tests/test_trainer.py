@@ -71,6 +71,13 @@ def test_eval_command_scores_a_checkpoint(data, tmp_path):
 
     preds = read_lane_graphs(tmp_path / "pred.jsonl")
     assert len(preds) == 7 and len(preds[0]) == 8 and len(preds[0].edges) == 64
+    pm = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "run" / "last.json"),
+                         "--data", str(data), "--split", "val", "--past", "1", "--future", "1", "--spacing", "1.0",
+                         "--method", "postmerge", "--pm-prob", "0.2", "--json", "--quiet"],
+                        capture_output=True, text=True, timeout=300)
+    assert pm.returncode == 0, pm.stderr
+    out_pm = json.loads(pm.stdout)
+    assert out_pm["method"] == "postmerge" and out_pm["samples"] == 7 and 0 <= out_pm["M-F"] <= 1
     res = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "nope.json"),
                           "--data", str(data)], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "nope.json: file not found" in res.stderr and "Traceback" not in res.stderr

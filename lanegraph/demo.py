@@ -1,0 +1,95 @@
+"""``lanegraph demo``: the shipped checkpoint on a freshly generated synthetic clip.
+
+A clip the model has never seen (a seed outside the benchmark's splits) is generated, every
+keyframe is predicted from three frames (one past, one future, as the checkpoint was evaluated),
+scored against the clip's exact labels, and drawn: each picture shows the graph projected into the
+camera image beside its BEV plot over the ground truth (grey).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lanegraph.errors import InputError
+
+# The committed checkpoint (the repository's checkpoints/ folder, beside the package).
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "synthetic.json"
+DEMO_SEED = 7_000_000  # far from the benchmark's seeds (train 100000+, val 200000+, test 300000+)
+
+
+def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: int = DEMO_SEED, duration_s: float = 12.0,
+             progress: bool = True) -> dict:
+    """Predict, score and draw a fresh synthetic clip; returns the metrics and what was written."""
+    from tqdm import tqdm
+
+    from lanegraph.atomic_files import atomic_write_text
+    from lanegraph.checkpoint import load_model
+    from lanegraph.lane_graph import LaneGraph
+    from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples
+    from lanegraph.lane_graph_files import write_lane_graphs
+    from lanegraph.prediction import predict_sample, prediction_picture, write_picture
+    from lanegraph.stsu_metrics import score_graphs
+    from lanegraph.synthetic_benchmark import LazySyntheticSequence
+    from lanegraph.synthetic_world import SynthConfig
+
+    t0 = time.time()
+    checkpoint = Path(checkpoint) if checkpoint is not None else SHIPPED_CHECKPOINT
+    if not checkpoint.exists():
+        raise InputError(f"{checkpoint}: checkpoint not found (the shipped one lives in the repository's checkpoints/; "
+                         "pass --checkpoint for another)")
+    torch.set_grad_enabled(False)
+    model, config, meta = load_model(checkpoint)
+    model.eval()
+    d = config.data
+    clip = LazySyntheticSequence(seed, SynthConfig(duration_s=duration_s))
+    ds = LaneGraphDataset([clip], FrameSampling(d.past, d.future, spacing_s=d.eval_spacing_s))
+    out = Path(out_dir)
+    pictures = out / "pictures"
+    pictures.mkdir(parents=True, exist_ok=True)
+    preds, truths, drawn = [], [], []
+    for i in tqdm(range(len(ds)), desc="demo", disable=not progress, file=sys.stderr):
+        raw = ds[i]
+        graph = predict_sample(model, collate_samples([raw]))
+        truth = LaneGraph(raw["control_points"].double().numpy(), edges=torch.nonzero(raw["adjacency"]).numpy(),
+                          sample_id=raw["sample_id"])
+        preds.append(graph)
+        truths.append(truth)
+        image = raw["images"][raw["ref"]].permute(1, 2, 0).numpy()
+        pic = out / "pictures" / f"{raw['sample_id'].replace('/', '_')}.png"
+        write_picture(pic, prediction_picture(image, clip.camera, graph, truth, f"t = {clip.frames[ds.index[i][1]].timestamp_s:.1f} s"))
+        drawn.append(pic)
+    metrics = score_graphs(truths, preds)
+    write_lane_graphs(out / "predictions.jsonl", preds)
+    write_lane_graphs(out / "ground_truth.jsonl", truths)
+    overview = out / "demo.png"
+    _overview(drawn, overview)
+    result = {
+        "checkpoint": str(checkpoint), "clip_seed": seed, "frames": {"past": d.past, "future": d.future,
+                                                                       "spacing_s": d.eval_spacing_s},
+        "samples": len(preds), "M-F": metrics["M-F"], "Detect": metrics["Detect"], "C-F": metrics["C-F"],
+        "seconds": round(time.time() - t0, 1),
+        "written": {"overview": str(overview), "pictures": str(pictures), "predictions": str(out / "predictions.jsonl"),
+                    "ground_truth": str(out / "ground_truth.jsonl"), "metrics": str(out / "metrics.json")},
+    }
+    atomic_write_text(out / "metrics.json", json.dumps({**result, "all_metrics": metrics}, indent=1) + "\n")
+    return result
+
+
+def _overview(pictures: list[Path], path: Path, n: int = 4) -> None:
+    """Four of the pictures, evenly spread over the clip, stacked into one."""
+    import cv2
+
+    from lanegraph.prediction import write_picture
+
+    if not pictures:
+        return
+    picks = [pictures[int(k)] for k in np.unique(np.linspace(0, len(pictures) - 1, min(n, len(pictures))).round())]
+    rows = [cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB) for p in picks]
+    width = min(r.shape[1] for r in rows)
+    write_picture(path, np.concatenate([r[:, :width] for r in rows], axis=0))
