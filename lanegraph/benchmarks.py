@@ -94,3 +94,47 @@ def bench_score(samples: int = 1000, lanes: int = 10) -> dict:
     result = metrics.compute()
     elapsed = time.perf_counter() - t0
     return {"samples_per_s": samples / elapsed, "samples": samples, "lanes_per_sample": lanes, "M-F": result["M-F"]}
+
+
+def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 5), repeats: int = 5,
+                image_size: tuple[int, int] = (800, 448), device: str = "cpu") -> dict:
+    """Milliseconds per output (one lane graph) of a checkpoint's model, recomputing every frame, for T frames.
+
+    Inputs are frames of the synthetic benchmark's size (resized inside the model, as in evaluation);
+    the median of ``repeats`` timed runs after one warm-up. Without a checkpoint, the shipped one
+    (``checkpoints/synthetic.json``) is timed.
+    """
+    import numpy as np
+    import torch
+
+    from lanegraph.checkpoint import load_model
+    from lanegraph.demo import SHIPPED_CHECKPOINT
+
+    model, config, _ = load_model(checkpoint or SHIPPED_CHECKPOINT, device)
+    model.eval()
+    width, height = image_size
+    K = torch.tensor([[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]], device=device)
+    # Camera 1.5 m above the ground looking forward (y down): the ground lies at y = +1.5 in the camera frame.
+    pose = torch.eye(4, device=device)
+    pose[1, 3] = 1.5
+    ms: dict[str, float] = {}
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for t in frames:
+            images = (torch.rand(1, t, 3, height, width, generator=gen) * 255).to(torch.uint8).to(device)
+            args = (images, K.expand(1, t, 3, 3), pose.expand(1, t, 4, 4), None, torch.tensor([t // 2], device=device))
+            model(*args)  # warm-up
+            times = []
+            for _ in range(repeats):
+                if device.startswith("cuda"):
+                    torch.cuda.synchronize()
+                t0 = time.perf_counter()
+                model(*args)
+                if device.startswith("cuda"):
+                    torch.cuda.synchronize()
+                times.append(time.perf_counter() - t0)
+            ms[str(t)] = round(1000 * float(np.median(times)), 1)
+    m = config.model
+    return {"ms_per_output": {"recompute": ms}, "device": device, "threads": torch.get_num_threads(),
+            "model": {"kind": m.kind, "backbone": m.backbone, "input": f"{m.image_width}x{m.image_height}",
+                      "frames_given": f"{width}x{height}"}, "repeats": repeats}

@@ -68,6 +68,21 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tens
     return meta, tensors
 
 
+def export_model_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, metadata: dict | None = None) -> Path:
+    """A training checkpoint without its optimizer state (what a release ships): the model's weights,
+    the config and the metadata (updated with ``metadata``), written atomically to ``dst``."""
+    from safetensors.torch import save
+
+    meta, tensors = read_checkpoint(src)
+    weights_path, meta_path = _paths(dst)
+    blob = save({k: v.contiguous() for k, v in tensors.items() if k.startswith("model/")})
+    atomic_write_bytes(weights_path, blob)
+    out = {"format": FORMAT, "config": meta["config"], "metadata": {**meta.get("metadata", {}), **(metadata or {})},
+           "weights": weights_path.name, "sha256": hashlib.sha256(blob).hexdigest()}
+    atomic_write_text(meta_path, json.dumps(out, indent=1) + "\n")
+    return meta_path
+
+
 def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn.Module, TrainConfig, dict]:
     """Rebuild the model from a checkpoint's config and load its weights (strictly)."""
     meta, tensors = read_checkpoint(path)

@@ -148,6 +148,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from lanegraph.benchmarks import bench_score
 
         result = bench_score()
+    elif args.what == "model":
+        from lanegraph.benchmarks import bench_model
+
+        result = bench_model(args.checkpoint, repeats=args.repeats)
     elif args.what == "synth-stats":
         from lanegraph.atomic_files import atomic_write_text
         from lanegraph.synthetic_stats import benchmark_stats, stats_markdown
@@ -292,6 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--limit", type=int, help="synth-stats: only the first N sequences")
     bench.add_argument("--markdown", metavar="FILE", help="synth-stats: also write the statistics as Markdown")
     bench.add_argument("--sheet", metavar="PNG", help="synth-stats: also write a contact sheet of varied frames")
+    bench.add_argument("--checkpoint", help="model: the checkpoint to time (default: the shipped one)")
+    bench.add_argument("--repeats", type=int, default=5, help="model: timed runs per T (default: %(default)s)")
     bench.set_defaults(func=_cmd_bench)
 
     for name, text in _PLANNED.items():

@@ -1,5 +1,6 @@
 import json
 import pickle
+from pathlib import Path
 
 import pytest
 import torch
@@ -59,3 +60,17 @@ def test_truncated_or_tampered_checkpoints_are_refused(saved):
     (tmp_path / "best.json").unlink()
     with pytest.raises(InputError, match="file not found"):
         load_model(tmp_path / "best")
+
+
+def test_export_keeps_the_model_and_drops_the_optimizer(tiny_checkpoint, tmp_path):
+    from lanegraph.checkpoint import export_model_checkpoint, load_model, read_checkpoint
+
+    out = export_model_checkpoint(tiny_checkpoint, tmp_path / "shipped.json", {"note": "test"})
+    meta, tensors = read_checkpoint(out)
+    assert tensors and all(k.startswith("model/") for k in tensors)
+    assert meta["metadata"]["note"] == "test" and meta["metadata"]["step"] == 2
+    a, _, _ = load_model(tiny_checkpoint)
+    b, _, _ = load_model(out)
+    for (k, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert torch.equal(x, y), k
+    assert (tmp_path / "shipped.safetensors").stat().st_size < Path(str(tiny_checkpoint).replace(".json", ".safetensors")).stat().st_size

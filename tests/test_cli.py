@@ -65,3 +65,12 @@ def test_synth_argument_errors_are_one_line(capsys):
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "usage" in capsys.readouterr().err
+
+
+def test_bench_model_times_one_three_and_five_frames(tiny_checkpoint):
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "bench", "model", "--checkpoint", str(tiny_checkpoint),
+                          "--repeats", "1", "--json"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert set(out["ms_per_output"]["recompute"]) == {"1", "3", "5"}
+    assert all(v > 0 for v in out["ms_per_output"]["recompute"].values())
