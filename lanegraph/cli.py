@@ -152,6 +152,21 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from lanegraph.benchmarks import bench_model
 
         result = bench_model(args.checkpoint, repeats=args.repeats)
+    elif args.what == "postmerge":
+        from lanegraph.atomic_files import atomic_write_text
+        from lanegraph.postmerge_tuning import tune_postmerge, tuning_markdown
+
+        if not args.checkpoint:
+            raise InputError("bench postmerge: --checkpoint (a single-frame model) is required")
+        data = args.data or "synthetic:val"
+        if data.endswith(":test") or args.split == "test":
+            raise InputError("bench postmerge: thresholds are chosen on validation data, never on test")
+        result = tune_postmerge(args.checkpoint, data, args.limit if args.limit is not None else 10,
+                                progress=not args.json)
+        if args.markdown:
+            command = f"lanegraph bench postmerge --checkpoint {args.checkpoint} --data {data}"
+            command += (f" --limit {args.limit}" if args.limit is not None else "") + f" --markdown {args.markdown}"
+            atomic_write_text(args.markdown, tuning_markdown(result, command))
     elif args.what == "synth-stats":
         from lanegraph.atomic_files import atomic_write_text
         from lanegraph.synthetic_stats import benchmark_stats, stats_markdown
@@ -284,19 +299,21 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--assoc-thresh", type=float, default=0.4, help="edges with probability above this count")
     score.set_defaults(func=_cmd_score)
 
-    bench = sub.add_parser("bench", help="benchmarks (speed of the synthetic world, …)",
+    bench = sub.add_parser("bench", help="benchmarks (speed, dataset statistics, PostMerge thresholds)",
                            description="Measure speed; --json prints one JSON object on stdout.")
-    bench.add_argument("what", choices=["synth", "synth-stats", "score", "model", "paper"])
+    bench.add_argument("what", choices=["synth", "synth-stats", "score", "model", "postmerge", "paper"])
     bench.add_argument("--json", action="store_true")
     bench.add_argument("--sequences", type=int, default=2, help="synth: sequences to render")
     bench.add_argument("--frames", type=int, default=241, help="synth: frames per sequence")
     bench.add_argument("--width", type=int, default=800)
     bench.add_argument("--height", type=int, default=448)
     bench.add_argument("--split", default="val", help="synth-stats: benchmark split (default: %(default)s)")
-    bench.add_argument("--limit", type=int, help="synth-stats: only the first N sequences")
+    bench.add_argument("--limit", type=int, help="synth-stats, postmerge: only the first N sequences (postmerge: 10)")
     bench.add_argument("--markdown", metavar="FILE", help="synth-stats: also write the statistics as Markdown")
     bench.add_argument("--sheet", metavar="PNG", help="synth-stats: also write a contact sheet of varied frames")
-    bench.add_argument("--checkpoint", help="model: the checkpoint to time (default: the shipped one)")
+    bench.add_argument("--checkpoint", help="model: the checkpoint to time (default: the shipped one); "
+                       "postmerge: the single-frame model whose predictions are merged")
+    bench.add_argument("--data", help="postmerge: validation data (default: synthetic:val)")
     bench.add_argument("--repeats", type=int, default=5, help="model: timed runs per T (default: %(default)s)")
     bench.set_defaults(func=_cmd_bench)
 
