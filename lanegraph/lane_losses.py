@@ -43,8 +43,9 @@ class LaneGraphLoss:
     def sums_and_counts(self, outputs: dict, control_points: list[torch.Tensor], adjacency: list[torch.Tensor]) -> dict:
         """Each term as (sum, count) with term = sum / count: what data-parallel training needs to
         normalise by the counts of the whole global batch (all-reduced) instead of each process's."""
-        cp = outputs["control_points"]  # (B, Q, 3, 2)
-        logits = outputs["existence_logits"]  # (B, Q, 3)
+        # Losses in float32 whatever precision the model ran in (mixed precision gives bfloat16/float16 heads).
+        cp = outputs["control_points"].float()  # (B, Q, 3, 2)
+        logits = outputs["existence_logits"].float()  # (B, Q, 3)
         b, q = cp.shape[:2]
         targets = [normalize_targets(t.to(cp.dtype), self.grid) for t in control_points]
         matches = self.matcher(cp, logits, targets)

@@ -20,7 +20,9 @@ class LaneMatcher:
     @torch.no_grad()
     def __call__(self, control_points: torch.Tensor, existence_logits: torch.Tensor,
                  targets: list[torch.Tensor]) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        prob = existence_logits.softmax(-1)[..., 0]  # (B, Q)
+        # In float32: under mixed precision the heads may give bfloat16/float16, which cdist does not take.
+        control_points = control_points.float()
+        prob = existence_logits.float().softmax(-1)[..., 0]  # (B, Q)
         out = []
         for b, tgt in enumerate(targets):
             if len(tgt) == 0:

@@ -35,7 +35,9 @@ def test_a_stopped_and_resumed_run_continues_the_same_loss_curve(data, tmp_path)
     straight = Trainer(_cfg(data), tmp_path / "a")
     straight.run(progress=False)
     first = Trainer(_cfg(data), tmp_path / "b")
-    first.run(progress=False, stop_after=3)  # as if killed after the checkpoint at step 3
+    first.run(progress=False, stop_after=3)  # as if killed after the checkpoint at step 3 ...
+    with (tmp_path / "b" / "log.jsonl").open("a") as f:  # ... having logged a step it never saved, and half a line
+        f.write(json.dumps({"step": 4, "loss": 123.0}) + "\n" + '{"step": 5, "lo')
     resumed = Trainer(_cfg(data), tmp_path / "b")
     assert resumed.resume() and resumed.step == 3
     resumed.run(progress=False)
@@ -105,7 +107,7 @@ def test_ddp_with_two_processes_makes_the_update_of_one_process_on_the_combined_
               "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=2",
               "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
               "model.dropout=0.0", "model.neck_dropout=0.0", "model.norm=group", "model.backbone_norm=group", "optim.steps=2",
-              "optim.centerline_loss_weight=1.0", "val_every=100", "log_every=1", "deterministic=true"]
+              "optim.centerline_loss_weight=1.0", "val_every=100", "log_every=1", "deterministic=true", "optim.amp=false"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m",
                           "lanegraph", "train", "--out", str(tmp_path / "two"), "--quiet", *common, "optim.batch_size=1"],
