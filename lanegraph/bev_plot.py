@@ -97,3 +97,47 @@ def save_bev_plot(graph: LaneGraph, path, **kwargs) -> None:
     ax.figure.tight_layout()
     ax.figure.savefig(path)
     plt.close(ax.figure)
+
+
+def plot_labels_on_map(map_centerlines: list[np.ndarray], graphs: list[LaneGraph], world_from_cam_grounds: list[np.ndarray],
+                       ax=None, grid: BEVGrid = TARGET_GRID, half_fov_rad: float | None = None, title: str | None = None):
+    """Labels of several views drawn back in the map's world frame (x, y) over the map's centerlines.
+
+    ``map_centerlines`` (N_i, ≥2) in world metres, drawn thin grey; each view's lanes (colours by
+    view), its target area ∩ field of view and its camera position. Lanes that lie on grey lines are
+    labels that agree with the map. Returns the axes.
+    """
+    import matplotlib.pyplot as plt
+
+    from lanegraph.transforms import transform_points
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    for c in map_centerlines:
+        ax.plot(c[:, 0], c[:, 1], color="0.65", lw=0.8, zorder=1)
+    colors = lane_colors(max(len(graphs), 1))
+    (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
+    for k, (g, pose) in enumerate(zip(graphs, world_from_cam_grounds)):
+        def to_world(xz):
+            xz = np.asarray(xz, dtype=np.float64).reshape(-1, 2)
+            return transform_points(pose, np.stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]], axis=1))[:, :2]
+
+        if half_fov_rad is not None:
+            t = np.tan(half_fov_rad)
+            wedge = [[0.0, 0.0], [max(x0, -z1 * t), z1], [min(x1, z1 * t), z1], [0.0, 0.0]]
+            w = to_world(wedge)
+            ax.plot(w[:, 0], w[:, 1], color=colors[k], lw=0.6, ls=":", zorder=2)
+        for pts in g.sample_points(40):
+            w = to_world(pts)
+            ax.plot(w[:, 0], w[:, 1], color=colors[k], lw=2.0, alpha=0.85, zorder=3)
+            ax.annotate("", xy=tuple(w[-1]), xytext=tuple(w[-5]), arrowprops=dict(arrowstyle="-|>", color=colors[k], lw=0),
+                        zorder=4)
+        eye = to_world([[0.0, 0.0]])[0]
+        ax.plot(*eye, marker="o", color=colors[k], ms=5, zorder=5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, map frame)")
+    ax.set_ylabel("y (m, map frame)")
+    if title:
+        ax.set_title(title, fontsize=10)
+    ax.grid(True, color="0.93", lw=0.5)
+    return ax

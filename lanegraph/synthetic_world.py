@@ -23,7 +23,7 @@ from lanegraph.cam_ground import ego_from_cam_ground
 from lanegraph.camera import EGO_FROM_OPENCV, NUSCENES_FRONT_K, Camera
 from lanegraph.driving import drive, random_route, route_polyline
 from lanegraph.ground_texture import GroundStyle, paint_ground
-from lanegraph.lane_clipping import ConvexRegion, lanes_from_polylines
+from lanegraph.map_labels import label_from_map
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.road_layouts import LAYOUTS, make_layout
 from lanegraph.scene_objects import place_static_objects, place_traffic
@@ -221,22 +221,8 @@ class SyntheticSequence:
 
     def label(self, index: int) -> LaneGraph:
         """The ground-truth lane graph of frame ``index`` in its recorded cam-ground frame."""
-        ground_from_world = invert_rigid(self.world_from_cam_ground(index))
-        eye = self.frames[index].world_from_ego[:2, 3]
-        reach = float(np.hypot(max(abs(v) for v in self.config.grid.x_range_m), self.config.grid.z_range_m[1])) + 10.0
-        near = [i for i, lane in enumerate(self.network.lanes)
-                if np.min(np.linalg.norm(lane.centerline - eye, axis=1)) < reach]
-        remap = {old: new for new, old in enumerate(near)}
-        polylines, successors = [], []
-        for old in near:
-            pts = self.network.lanes[old].centerline
-            p3 = transform_points(ground_from_world, np.concatenate([pts, self.terrain.height(pts)[:, None]], axis=1))
-            polylines.append(p3[:, [0, 2]])
-            successors.append([remap[j] for j in self.network.lanes[old].successors if j in remap])
-        K, w = self.camera.K, self.camera.width
-        left = float(np.arctan((K[0, 2] + 0.5) / K[0, 0]))
-        right = float(np.arctan((w - 0.5 - K[0, 2]) / K[0, 0]))
-        region = ConvexRegion.from_grid(self.config.grid).intersect(ConvexRegion.field_of_view(left, right))
-        graph, _ = lanes_from_polylines(polylines, successors, region, self.config.min_lane_length_m,
-                                        sample_id=f"{self.name}/{index:06d}")
-        return graph
+        lanes = self.network.lanes
+        centerlines = [np.concatenate([lane.centerline, self.terrain.height(lane.centerline)[:, None]], axis=1)
+                       for lane in lanes]
+        return label_from_map(centerlines, [lane.successors for lane in lanes], self.world_from_cam_ground(index),
+                              self.camera, self.config.grid, self.config.min_lane_length_m, f"{self.name}/{index:06d}")
