@@ -186,3 +186,34 @@ class AV2Log:
         """Times at ``rate_hz`` through the span of the poses (the labelled frames of a prepared log)."""
         t0, t1 = self.poses.span_s
         return t0 + np.arange(0.0, t1 - t0 + 1e-9, 1.0 / rate_hz)
+
+
+def write_labels_picture(log: AV2Log, path: str | Path, every_s: float = 2.0) -> None:
+    """The log's labels every ``every_s`` seconds drawn back on its map (see bev_plot.plot_labels_on_map)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lanegraph.bev_plot import plot_labels_on_map
+    from lanegraph.prediction import write_picture
+
+    times = log.keyframe_times(1.0 / every_s)
+    graphs = [log.label(t) for t in times]
+    poses = [log.world_from_cam_ground(t) for t in times]
+    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    plot_labels_on_map(log.map.centerlines, graphs, poses, ax=ax, grid=log.grid,
+                       half_fov_rad=log.camera.horizontal_fov_rad / 2,
+                       title=f"AV2 log {log.name[:8]}: labels every {every_s:g} s (colour per frame) on the map (grey)")
+    track = log.poses.world_from_ego[:, :2, 3]
+    ax.plot(track[:, 0], track[:, 1], "k-", lw=0.8, label="ego path")
+    eyes = np.array([p[:2, 3] for p in poses])
+    centre, half = eyes.mean(axis=0), np.ptp(eyes, axis=0).max() / 2 + 60.0
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    fig.canvas.draw()
+    picture = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    write_picture(path, picture)

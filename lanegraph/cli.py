@@ -17,7 +17,6 @@ from lanegraph.errors import InputError
 
 # Subcommands of DESIGN §5 that later releases fill in, with what each will do.
 _PLANNED = {
-    "prepare": "prepare nuScenes or Argoverse 2 for training",
     "export": "export a checkpoint to ONNX",
 }
 
@@ -116,6 +115,19 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     elif "metrics" in result:
         print("the input has labels; scores of the predicted frames:")
         _print_metrics(result["metrics"])
+    return 0
+
+
+def _cmd_prepare(args: argparse.Namespace) -> int:
+    if args.dataset == "nuscenes":
+        raise InputError(f"prepare nuscenes: not available in lanegraph {__version__} yet (Argoverse 2 is)")
+    from lanegraph.av2_dataset import prepare_av2
+
+    counts = prepare_av2(args.root, args.out, args.limit, progress=not args.quiet)
+    for split, c in counts.items():
+        print(f"lanegraph prepare av2: {split}: {c['sequences']} logs, {c['frames']} frames, {c['labelled']} labelled "
+              f"({c['lanes']} lanes, {c['edges']} edges)", file=sys.stderr)
+    print(f"lanegraph prepare av2: wrote {args.out}; check picture {args.out}/check_labels.png", file=sys.stderr)
     return 0
 
 
@@ -288,6 +300,16 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--json", action="store_true")
     pr.add_argument("--quiet", action="store_true")
     pr.set_defaults(func=_cmd_predict)
+
+    prep = sub.add_parser("prepare", help="turn a downloaded dataset into lanegraph's format (Argoverse 2)",
+                          description="Write a DESIGN 4.2 dataset (frames, poses, labels from the maps) from a downloaded "
+                          "dataset; re-running resumes. Says which files are missing when the download is incomplete.")
+    prep.add_argument("dataset", choices=["av2", "nuscenes"])
+    prep.add_argument("--root", required=True, help="av2: the sensor dataset root (train/, val/) or one log folder")
+    prep.add_argument("--out", required=True, help="output dataset folder")
+    prep.add_argument("--limit", type=int, help="only the first N logs per split")
+    prep.add_argument("--quiet", action="store_true")
+    prep.set_defaults(func=_cmd_prepare)
 
     score = sub.add_parser("score", help="score predicted lane graphs against ground truth (M-F, Detect, C-F)",
                            description="STSU's metrics (DESIGN 6) over two lane-graph files (JSON or JSON Lines), "

@@ -45,7 +45,7 @@ def test_demo_runs_a_checkpoint_on_a_fresh_clip(tiny_checkpoint, tmp_path):
     assert res.returncode == 2 and "checkpoint not found" in res.stderr and "Traceback" not in res.stderr
 
 
-@pytest.mark.parametrize("name", ["prepare", "export"])
+@pytest.mark.parametrize("name", ["export"])
 def test_planned_commands_fail_with_one_clear_line(name, capsys):
     assert main([name, "--anything"]) == 2
     err = capsys.readouterr().err.strip()
