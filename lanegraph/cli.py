@@ -44,7 +44,18 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from lanegraph.synthetic_world import SynthConfig
 
     config = SynthConfig(width=args.width, height=args.height, duration_s=args.duration)
-    splits = generate_dataset(args.out, args.scenes, args.seed, config, args.val_fraction, progress=not args.quiet)
+    world = None
+    if args.map:
+        from lanegraph.map_import import given_world
+
+        world = given_world(args.map, args.map_format)
+        print(f"lanegraph synth: map {args.map}: {len(world.network.lanes)} lanes"
+              + (", the log's recorded drive and front camera" if world.recorded is not None else ", random routes"),
+              file=sys.stderr)
+    elif args.map_format:
+        raise InputError("--map-format: only with --map FILE")
+    splits = generate_dataset(args.out, args.scenes, args.seed, config, args.val_fraction, progress=not args.quiet,
+                              world=world)
     print(f"lanegraph synth: wrote {sum(len(v) for v in splits.values())} sequences to {args.out} "
           f"({len(splits['train'])} train, {len(splits['val'])} val)", file=sys.stderr)
     if args.preview:
@@ -243,6 +254,10 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--duration", type=float, default=20.0, help="seconds per sequence (default: %(default)s)")
     synth.add_argument("--val-fraction", type=float, default=0.25, help="share of sequences in the val split")
     synth.add_argument("--preview", metavar="PNG", help="also write a contact sheet of a few labelled frames")
+    synth.add_argument("--map", metavar="FILE", help="drive in a real map instead of generated towns: an Argoverse 2 "
+                       "map JSON (inside its log folder: along the recorded drive, with the real front camera) or a "
+                       "Lanelet2 OSM file")
+    synth.add_argument("--map-format", choices=["av2", "lanelet2"], help="the map's format (default: from its extension)")
     synth.add_argument("--quiet", action="store_true", help="no progress bar")
     synth.set_defaults(func=_cmd_synth)
 

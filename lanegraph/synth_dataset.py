@@ -10,7 +10,7 @@ import numpy as np
 
 from lanegraph.errors import InputError
 from lanegraph.sequence_format import completed_sequences, write_dataset_index, write_sequence
-from lanegraph.synthetic_world import SynthConfig, SyntheticSequence
+from lanegraph.synthetic_world import GivenWorld, SynthConfig, SyntheticSequence
 
 
 def split_names(names: list[str], val_fraction: float) -> dict[str, list[str]]:
@@ -24,11 +24,13 @@ def split_names(names: list[str], val_fraction: float) -> dict[str, list[str]]:
 
 def generate_dataset(
     out: str | os.PathLike, scenes: int, seed: int = 0, config: SynthConfig = SynthConfig(), val_fraction: float = 0.25,
-    progress: bool = True,
+    progress: bool = True, world: GivenWorld | None = None,
 ) -> dict[str, list[str]]:
     """Write ``scenes`` sequences (seeds ``seed`` … ``seed + scenes − 1``) to ``out`` in the §4.2 layout.
 
-    Sequences already complete in ``out`` are kept, so an interrupted run resumes where it stopped.
+    With ``world`` (a real map, :func:`lanegraph.map_import.given_world`) the sequences drive in it
+    instead of generated towns. Sequences already complete in ``out`` are kept, so an interrupted
+    run resumes where it stopped.
     """
     from tqdm import tqdm
 
@@ -37,7 +39,7 @@ def generate_dataset(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + scenes))
-    names = [f"synth{s:06d}" for s in seeds]
+    names = [f"synth{s:06d}" if world is None else f"{world.name}_{s:06d}" for s in seeds]
     done = completed_sequences(out, names)
     todo = [(s, n) for s, n in zip(seeds, names) if n not in done]
     if done:
@@ -45,12 +47,14 @@ def generate_dataset(
     with tqdm(total=len(todo) * config.n_frames, unit="frame", disable=not progress, file=sys.stderr,
               desc="synth") as bar:
         for s, name in todo:
-            seq = SyntheticSequence(s, config)
+            seq = SyntheticSequence(s, config, world)
             bar.set_postfix_str(f"{name} ({seq.layout})")
             write_sequence(out, seq, on_frame=lambda: bar.update(1))
     splits = split_names(names, val_fraction)
-    write_dataset_index(out, config.grid, splits, {"generator": {"seeds": [seed, seed + scenes - 1],
-                                                                 "width": config.width, "height": config.height}})
+    generator = {"seeds": [seed, seed + scenes - 1], "width": config.width, "height": config.height}
+    if world is not None:
+        generator["map"] = {"name": world.name, "format": world.kind, "recorded": world.recorded is not None}
+    write_dataset_index(out, config.grid, splits, {"generator": generator})
     return splits
 
 

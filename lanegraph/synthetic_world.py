@@ -22,10 +22,12 @@ from lanegraph.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.cam_ground import ego_from_cam_ground
 from lanegraph.camera import EGO_FROM_OPENCV, NUSCENES_FRONT_K, Camera
 from lanegraph.driving import drive, random_route, route_polyline
+from lanegraph.errors import InputError
 from lanegraph.ground_texture import GroundStyle, paint_ground
 from lanegraph.map_labels import label_from_map
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.road_layouts import LAYOUTS, make_layout
+from lanegraph.road_network import RoadNetwork
 from lanegraph.scene_objects import place_static_objects, place_traffic
 from lanegraph.scene_renderer import LightStyle, SceneRenderer
 from lanegraph.sequence_format import FrameInfo
@@ -101,32 +103,95 @@ def _camera_mount(rng: np.random.Generator, config: SynthConfig) -> Camera:
     return Camera(K, 1600, 900, mount).resized(config.width, config.height)
 
 
+@dataclass
+class GivenWorld:
+    """A road network from a real map (:mod:`lanegraph.map_import`) to drive in instead of a generated town.
+
+    ``recorded``: (times_s (N,), world_from_ego (N, 4, 4)) in the map's frame — the ego then follows
+    that trajectory (flattened onto the ground) instead of a random route; ``camera``: a real
+    calibration to use instead of a random nuScenes-like mount; ``offset`` (2,) was subtracted from
+    the map's x, y to centre the network.
+    """
+
+    name: str
+    kind: str
+    network: "RoadNetwork"
+    offset: np.ndarray
+    camera: Camera | None = None
+    recorded: tuple[np.ndarray, np.ndarray] | None = None
+
+    def recorded_trajectory(self, rate_hz: float, max_duration_s: float):
+        """The recorded drive resampled at ``rate_hz`` from its start, for up to ``max_duration_s``."""
+        from lanegraph.driving import Trajectory
+        from lanegraph.pose_track import PoseTrack
+
+        t, poses = self.recorded
+        track = PoseTrack(np.asarray(t, dtype=np.float64) - t[0], poses, self.name)
+        span = min(track.span_s[1], max_duration_s)
+        times = np.arange(int(np.floor(span * rate_hz + 1e-9)) + 1) / rate_hz
+        q = track.at(times)
+        pos = q[:, :2, 3] - self.offset
+        headings = np.arctan2(q[:, 1, 0], q[:, 0, 0])
+        step = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(step)])
+        speeds = np.gradient(arc, times) if len(times) > 1 else np.zeros(1)
+        return Trajectory(times, pos, headings, speeds, arc)
+
+    def lanes_along(self, path: np.ndarray, within_m: float = 1.5) -> list[int]:
+        """Lanes whose centerline passes within ``within_m`` of the path (the ego's own lanes)."""
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(path)
+        return [i for i, lane in enumerate(self.network.lanes) if np.isfinite(tree.query(lane.centerline, 1,
+                distance_upper_bound=within_m)[0]).any()]
+
+
 class SyntheticSequence:
     """One synthetic sequence. Cheap to construct compared with rendering all its frames."""
 
-    def __init__(self, seed: int, config: SynthConfig = SynthConfig()) -> None:
-        self.seed, self.config = seed, config
-        times = np.arange(config.n_frames) / config.rate_hz
+    def __init__(self, seed: int, config: SynthConfig = SynthConfig(), world: "GivenWorld | None" = None) -> None:
+        self.seed, self.config, self.world = seed, config, world
         speed_range = (5.0, 15.0)
-        for attempt in range(10):
-            # A layout without a long enough route is redrawn: deterministically, from the same seed.
-            rng = np.random.default_rng([seed, 7] if attempt == 0 else [seed, 7, attempt])
-            self.layout = str(rng.choice(config.layouts))
-            self.left_hand = bool(rng.random() < config.left_hand_p)
-            try:
-                self.network = make_layout(self.layout, rng, self.left_hand)
-                centers = np.array(self.network.junction_centers).reshape(-1, 2)
-                route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0,
-                                     near=centers.mean(axis=0) if len(centers) else None)
-                break
-            except ValueError:
-                if attempt == 9:
-                    raise
-        line = route_polyline(self.network, route)
-        start = float(rng.uniform(0.0, 20.0))
-        self.trajectory = drive(line, rng, config.duration_s, config.rate_hz, speed_range, float(rng.uniform(0.05, 0.3)), start)
+        if world is None:
+            for attempt in range(10):
+                # A layout without a long enough route is redrawn: deterministically, from the same seed.
+                rng = np.random.default_rng([seed, 7] if attempt == 0 else [seed, 7, attempt])
+                self.layout = str(rng.choice(config.layouts))
+                self.left_hand = bool(rng.random() < config.left_hand_p)
+                try:
+                    self.network = make_layout(self.layout, rng, self.left_hand)
+                    centers = np.array(self.network.junction_centers).reshape(-1, 2)
+                    route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0,
+                                         near=centers.mean(axis=0) if len(centers) else None)
+                    break
+                except ValueError:
+                    if attempt == 9:
+                        raise
+        else:
+            rng = np.random.default_rng([seed, 7])
+            self.layout, self.network, self.left_hand = world.kind, world.network, world.network.left_hand
+            if world.recorded is None:
+                try:
+                    route = random_route(self.network, rng, config.duration_s * speed_range[1] + 60.0)
+                except ValueError:
+                    raise InputError(f"{world.name}: no chain of successor lanes is long enough for a "
+                                     f"{config.duration_s:g} s drive") from None
+        if world is not None and world.recorded is not None:
+            self.trajectory = world.recorded_trajectory(config.rate_hz, config.duration_s)
+            line = self.trajectory.positions
+            route = world.lanes_along(line)
+        else:
+            line = route_polyline(self.network, route)
+            start = float(rng.uniform(0.0, 20.0))
+            self.trajectory = drive(line, rng, config.duration_s, config.rate_hz, speed_range,
+                                    float(rng.uniform(0.05, 0.3)), start)
+        n_frames = len(self.trajectory.times_s)
+        times = np.arange(n_frames) / config.rate_hz
         self.route = route
         self.camera = _camera_mount(rng, config)
+        if world is not None and world.camera is not None:
+            cam = world.camera
+            self.camera = cam.resized(int(round(cam.width * config.height / cam.height)), config.height)
         # Gentle slopes from a separate stream, so that they change nothing else about the sequence.
         slope_rng = np.random.default_rng([seed, 11])
         self.terrain = Terrain()
@@ -137,7 +202,7 @@ class SyntheticSequence:
         self.frames = [
             FrameInfo(i, float(times[i]), self._pose_on_terrain(self.trajectory.positions[i], self.trajectory.headings[i]),
                       i % config.keyframe_every == 0)
-            for i in range(config.n_frames)
+            for i in range(n_frames)
         ]
         # Body pitch and roll on the suspension: smooth noise plus pitch from braking/acceleration.
         accel = np.gradient(self.trajectory.speeds, times)
@@ -158,7 +223,7 @@ class SyntheticSequence:
         self.static_boxes = [b.lifted(float(self.terrain.height(b.footprint.mean(axis=0)))) for b in self.static_boxes]
         self.vehicles = place_traffic(self.network, rng, times, route, self.trajectory.arc_m, line, center, radius,
                                       n_vehicles=config.vehicles, leader_p=0.6)
-        self.renderer = SceneRenderer(self.texture, self.static_boxes, _light(rng), config.width, config.height,
+        self.renderer = SceneRenderer(self.texture, self.static_boxes, _light(rng), self.camera.width, self.camera.height,
                                       seed=int(rng.integers(2**31)), terrain=self.terrain)
 
     def _pose_on_terrain(self, xy: np.ndarray, heading: float) -> np.ndarray:
@@ -176,7 +241,7 @@ class SyntheticSequence:
 
     @property
     def name(self) -> str:
-        return f"synth{self.seed:06d}"
+        return f"synth{self.seed:06d}" if self.world is None else f"{self.world.name}_{self.seed:06d}"
 
     def true_ego_from_cam(self, index: int) -> np.ndarray:
         """The camera's actual mounting at frame ``index`` (calibration × body jitter)."""
