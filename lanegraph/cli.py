@@ -131,14 +131,18 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 def _cmd_prepare(args: argparse.Namespace) -> int:
     if args.dataset == "nuscenes":
-        raise InputError(f"prepare nuscenes: not available in lanegraph {__version__} yet (Argoverse 2 is)")
-    from lanegraph.av2_dataset import prepare_av2
+        from lanegraph.nuscenes_data import prepare_nuscenes
 
-    counts = prepare_av2(args.root, args.out, args.limit, progress=not args.quiet)
+        counts = prepare_nuscenes(args.root, args.out, args.version, args.split_file, not args.keyframes_only,
+                                  args.limit, progress=not args.quiet)
+    else:
+        from lanegraph.av2_dataset import prepare_av2
+
+        counts = prepare_av2(args.root, args.out, args.limit, progress=not args.quiet)
     for split, c in counts.items():
-        print(f"lanegraph prepare av2: {split}: {c['sequences']} logs, {c['frames']} frames, {c['labelled']} labelled "
-              f"({c['lanes']} lanes, {c['edges']} edges)", file=sys.stderr)
-    print(f"lanegraph prepare av2: wrote {args.out}; check picture {args.out}/check_labels.png", file=sys.stderr)
+        print(f"lanegraph prepare {args.dataset}: {split}: {c['sequences']} sequences, {c['frames']} frames, "
+              f"{c['labelled']} labelled ({c['lanes']} lanes, {c['edges']} edges)", file=sys.stderr)
+    print(f"lanegraph prepare {args.dataset}: wrote {args.out}", file=sys.stderr)
     return 0
 
 
@@ -316,11 +320,16 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--quiet", action="store_true")
     pr.set_defaults(func=_cmd_predict)
 
-    prep = sub.add_parser("prepare", help="turn a downloaded dataset into lanegraph's format (Argoverse 2)",
+    prep = sub.add_parser("prepare", help="turn a downloaded dataset into lanegraph's format (nuScenes, Argoverse 2)",
                           description="Write a DESIGN 4.2 dataset (frames, poses, labels from the maps) from a downloaded "
                           "dataset; re-running resumes. Says which files are missing when the download is incomplete.")
     prep.add_argument("dataset", choices=["av2", "nuscenes"])
-    prep.add_argument("--root", required=True, help="av2: the sensor dataset root (train/, val/) or one log folder")
+    prep.add_argument("--root", required=True, help="av2: the sensor dataset root (train/, val/) or one log folder; "
+                      "nuscenes: the dataroot (v1.0-*/ tables, maps/expansion/, samples/, sweeps/)")
+    prep.add_argument("--version", default="v1.0-trainval", help="nuscenes: table version (default: %(default)s)")
+    prep.add_argument("--split-file", help="nuscenes: JSON {train: [scene names], val: [...]} (e.g. "
+                      "../shared/data/splits/nuscenes_stsu.json, STSU's split); default: every scene as val")
+    prep.add_argument("--keyframes-only", action="store_true", help="nuscenes: no sweeps (2 Hz instead of 12 Hz)")
     prep.add_argument("--out", required=True, help="output dataset folder")
     prep.add_argument("--limit", type=int, help="only the first N logs per split")
     prep.add_argument("--quiet", action="store_true")
