@@ -210,4 +210,18 @@ def prepare_nuscenes(dataroot: str | Path, out: str | Path, version: str = "v1.0
         labels = [s.label(p) for s in seqs for p in s.labelled_positions()]
         counts[split] = {"sequences": len(seqs), "frames": sum(len(s.frames) for s in seqs), "labelled": len(labels),
                          "lanes": sum(len(g) for g in labels), "edges": sum(len(g.edges) for g in labels)}
+    first = next((s for split in splits for s in open_split(out, split) if s.labelled_positions()), None)
+    if first is not None:
+        write_label_check_picture(first, out / "check_labels.png")
     return counts
+
+
+def write_label_check_picture(seq, path: str | Path) -> None:
+    """A sequence's first labelled frame with its label projected into the image beside the BEV plot."""
+    from lanegraph.prediction import prediction_picture, write_picture
+
+    pos = seq.labelled_positions()[0]
+    label = seq.label(pos)
+    shown = LaneGraph(label.control_points, np.ones(len(label)), label.edges, np.ones(len(label.edges)),
+                      label.sample_id)
+    write_picture(path, prediction_picture(seq.image(pos), seq.camera, shown, title=f"label {label.sample_id}"))

@@ -135,6 +135,8 @@ def test_prepare_writes_a_dataset_and_a_missing_table_is_named(tiny_root, tmp_pa
     assert counts["val"] == {"sequences": 1, "frames": 5, "labelled": 3, "lanes": 12, "edges": 6}
     seq = open_split(tmp_path / "out", "val")[0]
     assert seq.image(0).shape == (900, 1600, 3)
+    picture = cv2.imread(str(tmp_path / "out" / "check_labels.png"))
+    assert picture is not None and picture.shape[1] > picture.shape[0]
     (tiny_root / VERSION / "ego_pose.json").rename(tiny_root / "ego_pose.bak")
     try:
         with pytest.raises(InputError, match=r"metadata table\(s\) missing, e.g. .*ego_pose.json"):
