@@ -9,6 +9,7 @@ model:
   feature_channels: 64
   output_stride: 8
   aggregation: max
+  alignment: resample       # per-frame maps in their own BEV: cacheable for streaming
   bev_resolution_m: 0.5
   bev_downsample: 4
   d_model: 128
@@ -32,9 +33,9 @@ optim:
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 10000
+  steps: 3000
   schedule: cosine
-  warmup_steps: 300
+  warmup_steps: 200
   backbone_lr_scale: 0.5
   aux_loss: true
   centerline_loss_weight: 1.0

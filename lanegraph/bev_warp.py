@@ -152,3 +152,38 @@ def warp_to_bev(
         features, sample.to(features.dtype), mode="bilinear", padding_mode="zeros", align_corners=False
     )
     return bev * mask, mask
+
+
+def resample_bev(
+    bev: torch.Tensor, mask: torch.Tensor, src_from_dst_ground: torch.Tensor, grid: BEVGrid
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """BEV maps on ``grid`` in each frame's own cam-ground frame → the same grid in another frame's.
+
+    Args:
+        bev: (N, C, Y, X) maps, each on ``grid`` laid in its source cam-ground frame.
+        mask: (N, 1, Y, X) their visibility (1 = seen).
+        src_from_dst_ground: (N, 4, 4) destination cam-ground → source cam-ground (rigid; the
+            out-of-plane part only tilts the sampled points a little: both frames are ground planes).
+        grid: the BEV grid (same extent and resolution in both frames).
+
+    Returns:
+        bev (N, C, Y, X) in the destination frame, zero where no source cell was seen, and the
+        mask (N, 1, Y, X), 1 where the bilinearly resampled source mask exceeds 0.5.
+    """
+    n = bev.shape[0]
+    if mask.shape[0] != n or src_from_dst_ground.shape != (n, 4, 4):
+        raise ValueError(f"expected mask (N, 1, Y, X) and src_from_dst_ground (N, 4, 4) with N = {n}, got "
+                         f"{tuple(mask.shape)} and {tuple(src_from_dst_ground.shape)}")
+    dtype, device = bev.dtype, bev.device
+    centers = torch.as_tensor(grid.cell_centers(), dtype=dtype, device=device)  # (Y, X, 2)
+    rot = src_from_dst_ground[:, :3, :3].to(dtype)
+    trans = src_from_dst_ground[:, :3, 3].to(dtype)
+    x, z = centers[..., 0], centers[..., 1]
+    pts = (x[None, ..., None] * rot[:, None, None, :, 0] + z[None, ..., None] * rot[:, None, None, :, 2]
+           + trans[:, None, None, :])  # (N, Y, X, 3) ground points (x, 0, z) in the source frame
+    (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
+    sample = torch.stack([2.0 * (pts[..., 0] - x0) / (x1 - x0) - 1.0, 2.0 * (z1 - pts[..., 2]) / (z1 - z0) - 1.0], dim=-1)
+    out = F.grid_sample(bev, sample, mode="bilinear", padding_mode="zeros", align_corners=False)
+    seen = F.grid_sample(mask.to(dtype), sample, mode="bilinear", padding_mode="zeros", align_corners=False)
+    m = (seen > 0.5).to(dtype)
+    return out * m, m

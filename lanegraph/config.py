@@ -26,6 +26,7 @@ class ModelConfig:
     feature_channels: int = 128  # ours: image features warped to BEV
     output_stride: int = 8
     aggregation: str = "max"  # ours: max | mean over frames
+    alignment: str = "warp"  # ours: warp (paper: features warped into the reference BEV) | resample (own BEV, cacheable)
     bev_resolution_m: float = 0.5  # ours: warp grid resolution
     bev_downsample: int = 4
     d_model: int = 256
@@ -203,6 +204,7 @@ def _build_model(cfg: ModelConfig):
 
         return TemporalBEVModel(feature_channels=cfg.feature_channels, output_stride=cfg.output_stride,
                                 fov_grid=default_model_fov_grid(cfg.bev_resolution_m), aggregation=cfg.aggregation,
+                                alignment=cfg.alignment,
                                 bev_downsample=cfg.bev_downsample, **common)
     if cfg.kind in ("stsu", "stetr"):
         from lanegraph.image_plane_models import STETRModel, STSUModel

@@ -4,6 +4,12 @@ Per frame: image encoder → ground warp into the reference frame's FOV grid (wi
 mask) → a residual block. Over frames: element-wise max (or mean) of the visible cells. Then a BEV
 CNN (max-pool + residual stages), a DETR transformer with learnt queries and a 2-D sine positional
 embedding, and the shared lane heads. The same weights serve one frame or many.
+
+``alignment="resample"`` changes the order of the per-frame work: the features are warped into the
+frame's *own* BEV and the residual block runs there; only then are the maps resampled into the
+reference BEV. The per-frame part then depends on nothing but the frame itself, so a streaming
+predictor computes it once per frame and re-aligns cached maps for every output (the paper's
+order, ``"warp"``, recomputes every frame for every reference).
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lanegraph.bev_grid import TARGET_GRID, BEVGrid
-from lanegraph.bev_warp import VisibilityLimits, warp_to_bev
+from lanegraph.bev_warp import VisibilityLimits, resample_bev, warp_to_bev
 from lanegraph.image_encoder import ImageEncoder, fit_images_to_model
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.lane_heads import LaneHeads
@@ -56,10 +62,14 @@ class TemporalBEVModel(nn.Module):
         aggregation: str = "max", d_model: int = 256, n_heads: int = 4, ffn_dim: int = 512, n_encoder: int = 4,
         n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1, neck_dropout: float = 0.5, bev_downsample: int = 4,
         visibility: VisibilityLimits = VisibilityLimits(min_depth_m=0.5, min_depression_deg=1.0, max_range_m=70.0),
+        alignment: str = "warp",
     ) -> None:
         super().__init__()
         if aggregation not in ("max", "mean"):
             raise ValueError(f"aggregation: expected 'max' or 'mean', got {aggregation!r}")
+        if alignment not in ("warp", "resample"):
+            raise ValueError(f"alignment: expected 'warp' or 'resample', got {alignment!r}")
+        self.alignment = alignment
         if bev_downsample not in (1, 2, 4, 8):
             raise ValueError(f"bev_downsample: expected 1, 2, 4 or 8, got {bev_downsample}")
         self.image_size = tuple(image_size)
@@ -94,15 +104,50 @@ class TemporalBEVModel(nn.Module):
 
     def forward(self, images: torch.Tensor, K: torch.Tensor, cam_from_ref_ground: torch.Tensor,
                 frame_mask: torch.Tensor | None = None, ref: torch.Tensor | None = None) -> dict:
-        """``ref`` (the reference's place among the frames) is accepted for a common call signature but
-        not needed: ``cam_from_ref_ground`` already ties every frame to the reference."""
+        """``ref`` (B,) the reference's place among the frames; needed with ``alignment="resample"`` (the
+        reference's own ``cam_from_ref_ground`` is its camera mounting), ignored with ``"warp"``."""
         b, t = images.shape[:2]
         images, K = fit_images_to_model(images, K, self.image_size)
-        feats = self.encoder(images.flatten(0, 1))  # (B·T, C, H/s, W/s)
-        bev, mask = warp_to_bev(feats, K.flatten(0, 1).to(feats.dtype), self.image_size,
-                                cam_from_ref_ground.flatten(0, 1).to(feats.dtype), self.fov_grid, self.visibility)
-        bev = self.frame_block(bev) * mask  # (B·T, C, Y, X), zero where unseen
-        bev, count = self.aggregate(bev.unflatten(0, (b, t)), mask.unflatten(0, (b, t)), frame_mask)
+        frames, masks = self.frame_maps(images.flatten(0, 1), K.flatten(0, 1), cam_from_ref_ground, ref)
+        bev, mask = frames.unflatten(0, (b, t)), masks.unflatten(0, (b, t))
+        return self.decode(bev, mask, frame_mask)
+
+    def frame_maps(self, images: torch.Tensor, K: torch.Tensor, cam_from_ref_ground: torch.Tensor,
+                   ref: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-frame work: images (B·T, 3, H, W) at the model's size → BEV maps (B·T, C, Y, X) and masks in the
+        reference frame. ``alignment="warp"``: image features warped straight into the reference BEV, then the
+        residual block; ``"resample"``: warped into the frame's own BEV and the residual block applied there
+        (what a streaming predictor caches, :meth:`own_frame_maps`), then resampled into the reference BEV."""
+        b, t = cam_from_ref_ground.shape[:2]
+        if self.alignment == "warp":
+            feats = self.encoder(images)  # (B·T, C, H/s, W/s)
+            bev, mask = warp_to_bev(feats, K.to(feats.dtype), self.image_size,
+                                    cam_from_ref_ground.flatten(0, 1).to(feats.dtype), self.fov_grid, self.visibility)
+            return self.frame_block(bev) * mask, mask  # zero where unseen
+        if ref is None:
+            if t > 1:
+                raise ValueError("alignment='resample' needs ref (the reference frame's place) for more than one frame")
+            ref = torch.zeros(b, dtype=torch.long, device=images.device)
+        rows = torch.arange(b, device=images.device)
+        cam_from_own = cam_from_ref_ground[rows, ref.to(images.device)]  # (B, 4, 4): the reference sees its own ground
+        own, own_mask = self.own_frame_maps(images, K, cam_from_own.repeat_interleave(t, dim=0))
+        # Reference ground → each frame's own ground: (cam_from_own)⁻¹ · cam_from_ref_ground.
+        own_from_ref = torch.linalg.inv(cam_from_own.double())[:, None] @ cam_from_ref_ground.double()
+        return resample_bev(own, own_mask, own_from_ref.flatten(0, 1).to(own.dtype), self.fov_grid)
+
+    def own_frame_maps(self, images: torch.Tensor, K: torch.Tensor, cam_from_own_ground: torch.Tensor
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """images (N, 3, H, W) at the model's size, K (N, 3, 3), cam_from_own_ground (N, 4, 4) → each frame's
+        residual-block BEV map in its own cam-ground frame (N, C, Y, X) and its mask (N, 1, Y, X)."""
+        feats = self.encoder(images)
+        bev, mask = warp_to_bev(feats, K.to(feats.dtype), self.image_size, cam_from_own_ground.to(feats.dtype),
+                                self.fov_grid, self.visibility)
+        return self.frame_block(bev) * mask, mask
+
+    def decode(self, bev: torch.Tensor, mask: torch.Tensor, frame_mask: torch.Tensor | None = None) -> dict:
+        """Frames' BEV maps in the reference frame (B, T, C, Y, X) with masks (B, T, 1, Y, X) → outputs."""
+        b = bev.shape[0]
+        bev, count = self.aggregate(bev, mask, frame_mask)
         x = self.bev_cnn(bev)  # (B, D, y, x)
         d, y, xw = x.shape[1:]
         pos = sine_embedding_2d(y, xw, d, device=x.device).flatten(1).T[None].expand(b, -1, -1)  # (B, y·x, D)

@@ -183,3 +183,43 @@ def test_shape_errors():
     with pytest.raises(ValueError, match="N = 2"):
         warp_to_bev(torch.zeros(2, 1, 4, 4), torch.from_numpy(cam.K)[None], (80, 45), torch.eye(4)[None].double(),
                     BEVGrid((-1, 1), (1, 3), 1.0))
+
+
+def test_resampling_another_frames_own_bev_matches_the_direct_warp():
+    """Warp into the frame's own BEV, then resample into the reference BEV ≈ warp straight into the reference BEV."""
+    import torch
+
+    from lanegraph.bev_warp import resample_bev
+
+    cam = nuscenes_like_camera(800, 448, pitch_deg=1.0, roll_deg=0.5)
+    world_from_ref = _ego_pose(10.0, -3.0, 20.0)
+    world_from_other = compose(world_from_ref, _ego_pose(4.0, 0.6, 6.0))
+
+    def texture(x, y):
+        return np.sin(x * 0.9) * np.cos(y * 0.7) + 0.5 * np.sin(0.3 * x + 0.5 * y)
+
+    image = render_ground(cam, world_from_other, texture)
+    grid = BEVGrid((-12.0, 12.0), (0.0, 24.0), 0.25)
+    direct, mask_direct = _warp(image, cam, cam_from_reference_ground(cam.ego_from_cam, world_from_other, world_from_ref), grid)
+    own, mask_own = _warp(image, cam, cam_from_cam_ground(cam), grid)
+    ego_from_ground = ego_from_cam_ground(cam.ego_from_cam)
+    other_from_ref = compose(invert_rigid(compose(world_from_other, ego_from_ground)), world_from_ref, ego_from_ground)
+    bev, mask = resample_bev(torch.from_numpy(own)[None, None].float(), torch.from_numpy(mask_own)[None, None].float(),
+                             torch.from_numpy(other_from_ref)[None].float(), grid)
+    bev, mask = bev[0, 0].numpy(), mask[0, 0].numpy() > 0
+    both = mask & mask_direct
+    assert both.sum() > 0.8 * mask_direct.sum()  # the own grid covers most of what the reference sees
+    # Two bilinear resamplings instead of one: close, not identical.
+    inner = both & (np.abs(bev) > 0) & (np.abs(direct) > 0)
+    diff = np.abs(bev[inner] - direct[inner])
+    assert diff.mean() < 0.03 and np.percentile(diff, 99) < 0.2
+    # The identity moves nothing, and a 1 m shift forward moves the map 4 cells down.
+    x = torch.rand(1, 2, grid.n_rows, grid.n_cols)
+    m = torch.ones(1, 1, grid.n_rows, grid.n_cols)
+    same, _ = resample_bev(x, m, torch.eye(4)[None], grid)
+    torch.testing.assert_close(same, x)
+    shift = torch.eye(4)[None]
+    shift[0, 2, 3] = 1.0  # source z = reference z + 1 m
+    moved, mm = resample_bev(x, m, shift, grid)
+    torch.testing.assert_close(moved[..., 4:, :], x[..., :-4, :])
+    assert mm[..., :4, :].sum() == 0

@@ -24,14 +24,15 @@ def batch(past, future, n=2):
     return collate_samples([ds[6 + k] for k in range(n)])
 
 
+@pytest.mark.parametrize("alignment", ["warp", "resample"])
 @pytest.mark.parametrize("past, future", [(0, 0), (0, 1), (2, 2)])
-def test_any_number_of_frames_gives_the_documented_shapes(past, future):
-    model = tiny_model().eval()
+def test_any_number_of_frames_gives_the_documented_shapes(past, future, alignment):
+    model = tiny_model(alignment=alignment).eval()
     b = batch(past, future)
     t = 1 + past + future
     assert b["images"].shape[:2] == (2, t)
     with torch.no_grad():
-        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
+        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"], ref=b["ref"])
     assert out["existence_logits"].shape == (2, 10, 3)
     assert out["control_points"].shape == (2, 10, 3, 2)
     assert out["assoc_features"].shape == (2, 10, 128)
@@ -48,6 +49,20 @@ def test_gradients_reach_the_backbone():
     (out["control_points"].sum() + out["edge_logits"].sum() + out["existence_logits"].sum()).backward()
     first = next(model.encoder.backbone.stem.parameters())
     assert first.grad is not None and first.grad.abs().sum() > 0
+
+
+def test_resample_alignment_needs_the_reference_and_agrees_with_warp_on_one_frame():
+    b = batch(1, 1, n=1)
+    warp, resample = tiny_model(alignment="warp").eval(), tiny_model(alignment="resample").eval()
+    with pytest.raises(ValueError, match="needs ref"):
+        resample(b["images"], b["K"], b["cam_from_ref_ground"])
+    with torch.no_grad():  # one frame: its own BEV is the reference BEV, resampling at cell centres changes nothing
+        one = (b["images"][:, 1:2], b["K"][:, 1:2], b["cam_from_ref_ground"][:, 1:2])
+        torch.testing.assert_close(resample(*one)["control_points"], warp(*one)["control_points"])
+        three = resample(b["images"], b["K"], b["cam_from_ref_ground"], ref=b["ref"])
+        # The reference frame is in the middle: with ref pointing elsewhere the answer changes.
+        other = resample(b["images"], b["K"], b["cam_from_ref_ground"], ref=torch.tensor([0]))
+    assert not torch.allclose(three["control_points"], other["control_points"])
 
 
 @pytest.mark.parametrize("aggregation", ["max", "mean"])
