@@ -97,44 +97,89 @@ def bench_score(samples: int = 1000, lanes: int = 10) -> dict:
 
 
 def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 5), repeats: int = 5,
-                image_size: tuple[int, int] = (800, 448), device: str = "cpu") -> dict:
-    """Milliseconds per output (one lane graph) of a checkpoint's model, recomputing every frame, for T frames.
+                image_size: tuple[int, int] = (800, 448), device: str = "cpu", streaming_frames: tuple[int, ...] = (1, 3, 5, 8)) -> dict:
+    """Milliseconds per output (one lane graph) of a checkpoint's model, measured in one run.
 
-    Inputs are frames of the synthetic benchmark's size (resized inside the model, as in evaluation);
-    the median of ``repeats`` timed runs after one warm-up. Without a checkpoint, the shipped one
-    (``checkpoints/synthetic.json``) is timed.
+    ``recompute``: every output runs the model on all T frames (the paper's way). ``streaming`` (for
+    models with ``alignment="resample"``): frames are pushed one at a time into a
+    :class:`~lanegraph.streaming.StreamingPredictor` with T − 1 past frames, so an output costs one
+    backbone pass plus re-aligning T cached maps; ``max_abs_diff`` is the largest difference of
+    control points between the two ways on the same frames (T = 3). Frames of the synthetic
+    benchmark's size, resized inside the model as in evaluation; medians of ``repeats`` runs after a
+    warm-up. Without a checkpoint, the shipped one (``checkpoints/synthetic.json``) is timed.
     """
     import numpy as np
     import torch
 
+    from lanegraph.camera import Camera
     from lanegraph.checkpoint import load_model
     from lanegraph.demo import SHIPPED_CHECKPOINT
+    from lanegraph.example_scene import nuscenes_like_camera
+    from lanegraph.transforms import make_rigid, rotation_from_rpy
 
     model, config, _ = load_model(checkpoint or SHIPPED_CHECKPOINT, device)
     model.eval()
     width, height = image_size
-    K = torch.tensor([[0.8 * width, 0.0, width / 2], [0.0, 0.8 * width, height / 2], [0.0, 0.0, 1.0]], device=device)
-    # Camera 1.5 m above the ground looking forward (y down): the ground lies at y = +1.5 in the camera frame.
-    pose = torch.eye(4, device=device)
-    pose[1, 3] = 1.5
-    ms: dict[str, float] = {}
-    gen = torch.Generator().manual_seed(0)
+    camera: Camera = nuscenes_like_camera(width, height)
+    rate = 12.0
+    n = max(max(frames), max(streaming_frames)) + repeats + 2
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 255, (height, width, 3), dtype=np.uint8) for _ in range(n)]
+    # A drive straight ahead at 10 m/s with a slight turn.
+    poses = [make_rigid(rotation_from_rpy(0.0, 0.0, 0.01 * k), np.array([10.0 * k / rate, 0.02 * k, 0.0])) for k in range(n)]
+
+    def sync():
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    def recompute(t: int, last: int):
+        from lanegraph.bev_warp import cam_from_reference_ground
+        from lanegraph.prediction import predict_sample
+
+        idx = list(range(last - t + 1, last + 1))
+        cam_from_ref = cam_from_reference_ground(camera.ego_from_cam, np.stack([poses[i] for i in idx]), poses[last])
+        sample = {"images": torch.from_numpy(np.stack([images[i] for i in idx]).transpose(0, 3, 1, 2).copy())[None].to(device),
+                  "K": torch.from_numpy(np.repeat(camera.K[None], t, 0)).float()[None].to(device),
+                  "cam_from_ref_ground": torch.from_numpy(cam_from_ref).float()[None].to(device),
+                  "frame_mask": None, "ref": torch.tensor([t - 1], device=device), "sample_id": ["bench"]}
+        return predict_sample(model, sample)
+
+    ms: dict[str, dict[str, float]] = {"recompute": {}}
     with torch.no_grad():
         for t in frames:
-            images = (torch.rand(1, t, 3, height, width, generator=gen) * 255).to(torch.uint8).to(device)
-            args = (images, K.expand(1, t, 3, 3), pose.expand(1, t, 4, 4), None, torch.tensor([t // 2], device=device))
-            model(*args)  # warm-up
+            recompute(t, t - 1)  # warm-up
             times = []
-            for _ in range(repeats):
-                if device.startswith("cuda"):
-                    torch.cuda.synchronize()
+            for r in range(repeats):
+                sync()
                 t0 = time.perf_counter()
-                model(*args)
-                if device.startswith("cuda"):
-                    torch.cuda.synchronize()
+                recompute(t, t - 1 + r)
+                sync()
                 times.append(time.perf_counter() - t0)
-            ms[str(t)] = round(1000 * float(np.median(times)), 1)
+            ms["recompute"][str(t)] = round(1000 * float(np.median(times)), 1)
+    result: dict = {"ms_per_output": ms}
+    if getattr(model, "alignment", None) == "resample":
+        from lanegraph.streaming import StreamingPredictor
+
+        ms["streaming"] = {}
+        max_diff = 0.0
+        for t in streaming_frames:
+            stream = StreamingPredictor(model, camera, past=t - 1, future=0, spacing_s=1.0 / rate)
+            times = []
+            for k in range(n):
+                sync()
+                t0 = time.perf_counter()
+                graph = stream.push(images[k], k / rate, poses[k])
+                sync()
+                if k >= t:  # the window is full (one more frame as warm-up)
+                    times.append(time.perf_counter() - t0)
+                if t == 3 and k in (t, n - 1) and graph is not None:
+                    max_diff = max(max_diff, float(np.abs(graph.control_points - recompute(t, k).control_points).max()))
+            ms["streaming"][str(t)] = round(1000 * float(np.median(times)), 1)
+        result["max_abs_diff"] = max_diff
+        result["streaming_3_over_1"] = round(ms["streaming"]["3"] / ms["streaming"]["1"], 3) if "3" in ms["streaming"] else None
     m = config.model
-    return {"ms_per_output": {"recompute": ms}, "device": device, "threads": torch.get_num_threads(),
-            "model": {"kind": m.kind, "backbone": m.backbone, "input": f"{m.image_width}x{m.image_height}",
-                      "frames_given": f"{width}x{height}"}, "repeats": repeats}
+    result.update({"device": device, "threads": torch.get_num_threads(),
+                   "model": {"kind": m.kind, "backbone": m.backbone, "input": f"{m.image_width}x{m.image_height}",
+                             "alignment": getattr(m, "alignment", "warp"), "frames_given": f"{width}x{height}"},
+                   "repeats": repeats})
+    return result
