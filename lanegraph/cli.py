@@ -115,6 +115,22 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_predict(args: argparse.Namespace) -> int:
     import json
 
+    if args.video:
+        from lanegraph.video_input import run_video_prediction
+
+        if args.input or not (args.poses and args.camera):
+            raise InputError("--video needs --poses and --camera (and no --input)")
+        result = run_video_prediction(args.checkpoint, args.video, args.poses, args.camera, args.out, args.past,
+                                      args.future or 0, args.spacing, args.fps, args.time_offset, not args.no_overlay,
+                                      progress=not args.quiet)
+        print(f"lanegraph predict: {result['graphs']} lane graphs from {result['frames']} frames in "
+              f"{result['predictions']}" + (f", overlay {result['overlay']}" if result["overlay"] else ""),
+              file=sys.stderr)
+        if args.json:
+            print(json.dumps(result))
+        return 0
+    if not args.input:
+        raise InputError("give --input (a dataset, sequence or image folder) or --video with --poses and --camera")
     from lanegraph.prediction import run_prediction
 
     result = run_prediction(args.checkpoint, args.input, args.out, args.past, args.future, args.spacing, args.method,
@@ -301,13 +317,20 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--quiet", action="store_true")
     ev.set_defaults(func=_cmd_eval)
 
-    pr = sub.add_parser("predict", help="run a checkpoint on a sequence or image folder; lane graphs + pictures",
+    pr = sub.add_parser("predict", help="run a checkpoint on a sequence, an image folder or a video with poses",
                         description="Predict the lane graph of frames of INPUT: a dataset folder (DESIGN 4.2), one "
                         "sequence folder, an image folder with camera.json and poses.jsonl (lines {\"image\", "
                         "\"timestamp_s\", \"world_from_ego\"}), or synthetic:<split>. Writes OUT/predictions.jsonl and "
                         "OUT/pictures/*.png (the graph in the camera image beside its BEV plot).")
     pr.add_argument("--checkpoint", required=True, help="checkpoint (NAME.json / NAME.safetensors)")
-    pr.add_argument("--input", required=True, help="dataset, sequence or image folder, or synthetic:<split>")
+    pr.add_argument("--input", help="dataset, sequence or image folder, or synthetic:<split>")
+    pr.add_argument("--video", help="an MP4 (or other video OpenCV reads) or a folder of frames; needs --poses, --camera")
+    pr.add_argument("--poses", help="--video: poses as CSV (timestamp_s + m00..m33, or tx,ty,tz,qw,qx,qy,qz) or JSONL "
+                    "(timestamp_s + world_from_ego, or translation + rotation), interpolated to the frame times")
+    pr.add_argument("--camera", help="--video: camera.json (K, width, height, ego_from_cam)")
+    pr.add_argument("--fps", type=float, help="--video: frame rate (required for a folder of frames)")
+    pr.add_argument("--time-offset", type=float, default=0.0, help="--video: pose time of the first frame (s)")
+    pr.add_argument("--no-overlay", action="store_true", help="--video: no overlay video")
     pr.add_argument("--out", required=True, help="output folder")
     pr.add_argument("--split", help="dataset folder: only this split")
     pr.add_argument("--past", type=int, help="frames before the reference (default: the checkpoint's)")

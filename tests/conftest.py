@@ -30,3 +30,16 @@ def tiny_checkpoint(tiny_dataset, tmp_path_factory):
                              "optim.steps=2", "val_every=100", "data.eval_spacing_s=1.0"])
     Trainer(cfg, out).run(progress=False)
     return out / "last.json"
+
+
+@pytest.fixture(scope="session")
+def tiny_resample_checkpoint(tiny_dataset, tmp_path_factory):
+    """Like tiny_checkpoint, with alignment=resample (what streaming and video prediction need)."""
+    from lanegraph.config import load_config
+    from lanegraph.trainer import Trainer
+
+    out = tmp_path_factory.mktemp("tiny_resample_run")
+    cfg = load_config(None, [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", "data.val_limit=1", *TINY_MODEL,
+                             "model.alignment=resample", "optim.steps=1", "val_every=100", "data.eval_spacing_s=1.0"])
+    Trainer(cfg, out).run(progress=False)
+    return out / "last.json"

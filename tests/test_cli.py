@@ -77,17 +77,10 @@ def test_bench_model_times_one_three_and_five_frames(tiny_checkpoint):
     assert "streaming" not in out["ms_per_output"]  # the tiny checkpoint uses alignment=warp
 
 
-def test_bench_model_streams_a_resample_model(tiny_dataset, tmp_path):
-    from conftest import TINY_MODEL
-
-    from lanegraph.config import load_config
-    from lanegraph.trainer import Trainer
-
-    cfg = load_config(None, [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", *TINY_MODEL,
-                             "model.alignment=resample", "optim.steps=1", "val_every=100"])
-    Trainer(cfg, tmp_path).run(progress=False)
-    res = subprocess.run([sys.executable, "-m", "lanegraph", "bench", "model", "--checkpoint", str(tmp_path / "last.json"),
-                          "--repeats", "2", "--json"], capture_output=True, text=True, timeout=300)
+def test_bench_model_streams_a_resample_model(tiny_resample_checkpoint):
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "bench", "model", "--checkpoint",
+                          str(tiny_resample_checkpoint), "--repeats", "2", "--json"], capture_output=True, text=True,
+                         timeout=300)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert set(out["ms_per_output"]["streaming"]) == {"1", "3", "5", "8"} and out["max_abs_diff"] < 1e-3

@@ -1,0 +1,210 @@
+"""Video with poses as input: frames from an MP4 or an image folder, poses from CSV or JSON Lines.
+
+- Frames: a video file (read with OpenCV; frame k at k / fps seconds, or the container's
+  timestamps when it has them) or a folder of images (sorted by name, at ``--fps``).
+- Poses: time-stamped ego poses, interpolated to the frame times (:class:`~lanegraph.pose_track.PoseTrack`):
+  CSV with a header — ``timestamp_s`` and either the 16 entries ``m00 … m33`` of world_from_ego or
+  ``tx, ty, tz, qw, qx, qy, qz`` — or JSON Lines with ``timestamp_s`` and either ``world_from_ego``
+  (4×4) or ``translation`` + ``rotation`` (quaternion w, x, y, z). Pose times are on the video's
+  clock (seconds since its first frame) plus ``time_offset_s``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from lanegraph.errors import InputError
+from lanegraph.pose_track import PoseTrack
+from lanegraph.transforms import make_rigid, rotation_from_quaternion
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+
+
+def _number(value, where: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: expected a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise InputError(f"{where}: expected a finite number, got {value!r}")
+    return x
+
+
+def read_poses(path: str | Path) -> PoseTrack:
+    """A pose file (.csv or .jsonl) as a pose track; one clear error naming the line at fault."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: pose file not found")
+    times, poses = [], []
+    if path.suffix.lower() == ".csv":
+        with path.open(newline="", encoding="utf-8") as f:
+            rows = csv.DictReader(f)
+            fields = rows.fieldnames or []
+            matrix = [f"m{i}{j}" for i in range(4) for j in range(4)]
+            quat = ["tx", "ty", "tz", "qw", "qx", "qy", "qz"]
+            if "timestamp_s" not in fields or not (set(matrix) <= set(fields) or set(quat) <= set(fields)):
+                raise InputError(f"{path}: header must have timestamp_s and either m00..m33 or tx,ty,tz,qw,qx,qy,qz "
+                                 f"(got {', '.join(fields)})")
+            for line_no, row in enumerate(rows, start=2):
+                where = f"{path}:{line_no}"
+                times.append(_number(row["timestamp_s"], f"{where}: timestamp_s"))
+                if set(matrix) <= set(fields):
+                    poses.append(np.array([_number(row[k], f"{where}: {k}") for k in matrix]).reshape(4, 4))
+                else:
+                    v = [_number(row[k], f"{where}: {k}") for k in quat]
+                    poses.append(make_rigid(rotation_from_quaternion(v[3:]), np.array(v[:3])))
+    else:
+        from lanegraph.lane_graph_files import parse_json
+
+        for line_no, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+            if not line.strip():
+                continue
+            where = f"{path}:{line_no}"
+            obj = parse_json(line, where)
+            if not isinstance(obj, dict) or "timestamp_s" not in obj:
+                raise InputError(f"{where}: expected an object with timestamp_s")
+            times.append(_number(obj["timestamp_s"], f"{where}: timestamp_s"))
+            if "world_from_ego" in obj:
+                m = np.asarray(obj["world_from_ego"], dtype=object)
+                if m.shape != (4, 4):
+                    raise InputError(f"{where}: world_from_ego: expected 4x4")
+                poses.append(np.array([[_number(x, f"{where}: world_from_ego") for x in r] for r in m]))
+            elif "translation" in obj and "rotation" in obj:
+                t = [_number(x, f"{where}: translation") for x in obj["translation"]]
+                q = [_number(x, f"{where}: rotation") for x in obj["rotation"]]
+                if len(t) != 3 or len(q) != 4:
+                    raise InputError(f"{where}: translation needs 3 numbers and rotation 4 (w, x, y, z)")
+                poses.append(make_rigid(rotation_from_quaternion(q), np.array(t)))
+            else:
+                raise InputError(f"{where}: expected world_from_ego, or translation and rotation")
+    if not times:
+        raise InputError(f"{path}: no poses")
+    order = np.argsort(times, kind="stable")
+    return PoseTrack(np.asarray(times)[order], np.stack(poses)[order], str(path))
+
+
+def video_frames(path: str | Path, fps: float | None = None) -> Iterator[tuple[float, np.ndarray]]:
+    """(time_s, image (H, W, 3) uint8 RGB) of a video file or an image folder, in order."""
+    import cv2
+
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise InputError(f"{path}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        if fps is None or fps <= 0:
+            raise InputError(f"{path}: an image folder needs --fps (frames per second)")
+        for k, f in enumerate(files):
+            img = cv2.imread(str(f), cv2.IMREAD_COLOR)
+            if img is None:
+                raise InputError(f"{f}: not a readable image")
+            yield k / fps, cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        return
+    if not path.is_file():
+        raise InputError(f"{path}: video not found")
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise InputError(f"{path}: not a video OpenCV can read")
+    rate = fps or cap.get(cv2.CAP_PROP_FPS)
+    if not rate or rate <= 0:
+        raise InputError(f"{path}: the video has no frame rate; pass --fps")
+    k = 0
+    try:
+        while True:
+            ok, img = cap.read()
+            if not ok:
+                break
+            yield k / rate, cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+            k += 1
+    finally:
+        cap.release()
+    if k == 0:
+        raise InputError(f"{path}: no frames could be decoded")
+
+
+def read_camera(path: str | Path):
+    """camera.json (DESIGN §4.2: K, width, height, ego_from_cam) → Camera."""
+    from lanegraph.camera import Camera
+    from lanegraph.lane_graph_files import read_json_file
+
+    return Camera.from_dict(read_json_file(path), str(path))
+
+
+def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str | Path, camera: str | Path,
+                         out_dir: str | Path, past: int | None = None, future: int = 0, spacing_s: float | None = None,
+                         fps: float | None = None, time_offset_s: float = 0.0, overlay: bool = True,
+                         progress: bool = True) -> dict:
+    """``lanegraph predict --video``: one lane graph per frame (predictions.jsonl) and an overlay video.
+
+    Causal by default (``future`` 0: each frame's graph from it and its past frames); with future
+    frames, a frame's graph comes out once they have arrived. Streaming (one backbone pass per
+    frame) where the checkpoint allows it, else every output recomputes its frames.
+    """
+    from tqdm import tqdm
+
+    from lanegraph.checkpoint import load_model
+    from lanegraph.lane_graph_files import write_lane_graphs
+    from lanegraph.prediction import prediction_picture
+    from lanegraph.streaming import StreamingPredictor
+
+    model, config, _ = load_model(checkpoint)
+    model.eval()
+    cam = read_camera(camera)
+    track = read_poses(poses)
+    past = config.data.past if past is None else past
+    spacing = config.data.eval_spacing_s if spacing_s is None else spacing_s
+    if getattr(model, "alignment", None) != "resample":
+        raise InputError(f"{checkpoint}: video prediction streams frames and needs a model trained with "
+                         "model.alignment=resample")
+    stream = StreamingPredictor(model, cam, past, future, spacing)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    graphs, writer, held = [], None, {}
+    video_path = out / "overlay.mp4"
+    tmp_video = out / ".overlay.partial.mp4"
+    try:
+        for k, (t, image) in enumerate(tqdm(video_frames(video, fps), desc="predict video", disable=not progress,
+                                            unit="frame")):
+            if image.shape[:2] != (cam.height, cam.width):
+                raise InputError(f"{video}: frame {k} is {image.shape[1]}x{image.shape[0]}, {camera} says "
+                                 f"{cam.width}x{cam.height}")
+            held[round(t, 6)] = image
+            graph = stream.push(image, t, track.at(t + time_offset_s, tolerance_s=0.05))
+            if graph is None:
+                continue
+            t_ref = graph.extras["timestamp_s"]
+            graph.sample_id = f"{Path(video).stem}/{int(round(t_ref * 1e3)):09d}"
+            graphs.append(graph)
+            ref_image = held.pop(round(t_ref, 6), image)
+            held = {kk: v for kk, v in held.items() if kk > t_ref}
+            if overlay:
+                import cv2
+
+                pic = prediction_picture(ref_image, cam, graph, title=f"t = {t_ref:.2f} s")
+                if writer is None:
+                    rate = fps or 10.0
+                    if Path(video).is_file():
+                        cap = cv2.VideoCapture(str(video))
+                        rate = cap.get(cv2.CAP_PROP_FPS) or rate
+                        cap.release()
+                    writer = cv2.VideoWriter(str(tmp_video), cv2.VideoWriter_fourcc(*"mp4v"), rate,
+                                             (pic.shape[1], pic.shape[0]))
+                writer.write(cv2.cvtColor(pic, cv2.COLOR_RGB2BGR))
+    except BaseException:
+        if writer is not None:
+            writer.release()
+        tmp_video.unlink(missing_ok=True)  # nothing half-written
+        raise
+    if writer is not None:
+        writer.release()
+        tmp_video.replace(video_path)
+    write_lane_graphs(out / "predictions.jsonl", graphs)
+    return {"frames": stream.backbone_passes, "graphs": len(graphs), "predictions": str(out / "predictions.jsonl"),
+            "overlay": str(video_path) if writer is not None else None,
+            "window": {"past": past, "future": future, "spacing_s": spacing}}
