@@ -21,7 +21,7 @@ from lanegraph.av2_log import FRONT_CAMERA, AV2Log
 from lanegraph.bev_grid import TARGET_GRID
 from lanegraph.errors import InputError
 from lanegraph.lane_graph import LaneGraph
-from lanegraph.sequence_format import FrameInfo, completed_sequences, open_split, write_dataset_index, write_sequence
+from lanegraph.sequence_format import FrameInfo, completed_sequences, dataset_counts, write_dataset_index, write_sequence
 
 SPLITS = ("train", "val")
 
@@ -121,12 +121,7 @@ def prepare_av2(root: str | Path, out: str | Path, limit: int | None = None, fra
     write_dataset_index(out, TARGET_GRID, splits, {"source": {"dataset": "argoverse2-sensor", "camera": FRONT_CAMERA,
                                                              "frame_stride": frame_stride,
                                                              "keyframe_stride": keyframe_stride, "height": height}})
-    counts = {}
-    for split in splits:
-        seqs = open_split(out, split)
-        labels = [s.label(p) for s in seqs for p in s.labelled_positions()]
-        counts[split] = {"sequences": len(seqs), "frames": sum(len(s.frames) for s in seqs), "labelled": len(labels),
-                         "lanes": sum(len(g) for g in labels), "edges": sum(len(g.edges) for g in labels)}
+    counts = dataset_counts(out)
     if first is not None:
         write_labels_picture(first, out / "check_labels.png")
     return counts

@@ -120,8 +120,21 @@ class AV2Map:
     is_intersection: list[bool]
 
 
-def read_av2_map(path: str | Path, lane_types: tuple[str, ...] = LANE_TYPES) -> AV2Map:
-    """Lanes of an AV2 map file (``log_map_archive_*.json``); successors outside the kept lanes are dropped."""
+@dataclass
+class AV2LaneSegment:
+    """One lane segment of an AV2 map as stored: boundaries (N, 3) city metres, paint, successor ids."""
+
+    id: int
+    left: np.ndarray
+    right: np.ndarray
+    successor_ids: list[int]
+    left_mark: str | None
+    right_mark: str | None
+    is_intersection: bool
+
+
+def read_av2_lane_segments(path: str | Path, lane_types: tuple[str, ...] = LANE_TYPES) -> list[AV2LaneSegment]:
+    """The lane segments of an AV2 map file of the given types, sorted by id; one clear error per problem."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: map file not found")
@@ -132,7 +145,7 @@ def read_av2_map(path: str | Path, lane_types: tuple[str, ...] = LANE_TYPES) -> 
         raise InputError(f"{path}: not a JSON file") from None
     except (KeyError, TypeError):
         raise InputError(f"{path}: no lane_segments (not an Argoverse 2 map)") from None
-    kept = {}
+    out = []
     for key, seg in segments.items():
         where = f"{path}: lane_segments[{key}]"
         try:
@@ -141,16 +154,27 @@ def read_av2_map(path: str | Path, lane_types: tuple[str, ...] = LANE_TYPES) -> 
             left = np.array([[p["x"], p["y"], p["z"]] for p in seg["left_lane_boundary"]], dtype=np.float64)
             right = np.array([[p["x"], p["y"], p["z"]] for p in seg["right_lane_boundary"]], dtype=np.float64)
             succ = [int(s) for s in seg["successors"]]
+            seg_id = int(seg.get("id", key))
         except (KeyError, TypeError, ValueError) as e:
             raise InputError(f"{where}: malformed ({type(e).__name__}: {e})") from None
         if len(left) < 2 or len(right) < 2 or not (np.isfinite(left).all() and np.isfinite(right).all()):
             raise InputError(f"{where}: boundaries need at least 2 finite points each")
-        kept[int(seg["id"]) if "id" in seg else int(key)] = (lane_centerline(left, right), succ,
-                                                             bool(seg.get("is_intersection", False)))
-    ids = sorted(kept)
-    index = {lane_id: i for i, lane_id in enumerate(ids)}
-    return AV2Map(ids, [kept[i][0] for i in ids], [[index[s] for s in kept[i][1] if s in index] for i in ids],
-                  [kept[i][2] for i in ids])
+        out.append(AV2LaneSegment(seg_id, left, right, succ, seg.get("left_lane_mark_type"),
+                                  seg.get("right_lane_mark_type"), bool(seg.get("is_intersection", False))))
+    return sorted(out, key=lambda s: s.id)
+
+
+def successor_indices(segments: list[AV2LaneSegment]) -> list[list[int]]:
+    """Successor ids → indices into ``segments`` (successors of other types or outside the map dropped)."""
+    index = {s.id: k for k, s in enumerate(segments)}
+    return [[index[i] for i in s.successor_ids if i in index] for s in segments]
+
+
+def read_av2_map(path: str | Path, lane_types: tuple[str, ...] = LANE_TYPES) -> AV2Map:
+    """Lanes of an AV2 map file (``log_map_archive_*.json``) with centerlines; successors outside the kept lanes dropped."""
+    segments = read_av2_lane_segments(path, lane_types)
+    return AV2Map([s.id for s in segments], [lane_centerline(s.left, s.right) for s in segments],
+                  successor_indices(segments), [s.is_intersection for s in segments])
 
 
 class AV2Log:

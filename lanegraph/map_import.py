@@ -58,37 +58,11 @@ def _av2_paint(mark: str | None) -> tuple[str, str] | None:
 
 def read_av2_map_lanes(path: str | Path) -> list[MapLane]:
     """Vehicle and bus lanes of an Argoverse 2 map file, with boundaries, paint and successors."""
-    import json
+    from lanegraph.av2_log import read_av2_lane_segments, successor_indices
 
-    from lanegraph.av2_log import LANE_TYPES
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: map file not found")
-    try:
-        segments = json.loads(path.read_text(encoding="utf-8"))["lane_segments"]
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise InputError(f"{path}: not a JSON file") from None
-    except (KeyError, TypeError):
-        raise InputError(f"{path}: no lane_segments (not an Argoverse 2 map)") from None
-    raw = {}
-    for key, seg in segments.items():
-        try:
-            if seg["lane_type"] not in LANE_TYPES:
-                continue
-            left = np.array([[p["x"], p["y"], p["z"]] for p in seg["left_lane_boundary"]], dtype=np.float64)
-            right = np.array([[p["x"], p["y"], p["z"]] for p in seg["right_lane_boundary"]], dtype=np.float64)
-            raw[int(seg.get("id", key))] = (left, right, [int(s) for s in seg["successors"]],
-                                           seg.get("left_lane_mark_type"), seg.get("right_lane_mark_type"),
-                                           bool(seg.get("is_intersection", False)))
-        except (KeyError, TypeError, ValueError) as e:
-            raise InputError(f"{path}: lane_segments[{key}]: malformed ({type(e).__name__}: {e})") from None
-        if len(left) < 2 or len(right) < 2:
-            raise InputError(f"{path}: lane_segments[{key}]: boundaries need at least 2 points each")
-    ids = sorted(raw)
-    index = {i: k for k, i in enumerate(ids)}
-    return [MapLane(raw[i][0], raw[i][1], [index[s] for s in raw[i][2] if s in index], _av2_paint(raw[i][3]),
-                    _av2_paint(raw[i][4]), raw[i][5]) for i in ids]
+    segments = read_av2_lane_segments(path)
+    return [MapLane(s.left, s.right, succ, _av2_paint(s.left_mark), _av2_paint(s.right_mark), s.is_intersection)
+            for s, succ in zip(segments, successor_indices(segments))]
 
 
 def _lanelet_paint(tags: dict) -> tuple[str, str] | None:

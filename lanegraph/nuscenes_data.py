@@ -181,7 +181,7 @@ def prepare_nuscenes(dataroot: str | Path, out: str | Path, version: str = "v1.0
     """Write the scenes of a split file (default: every scene of ``version`` as val) as a §4.2 dataset."""
     from tqdm import tqdm
 
-    from lanegraph.sequence_format import completed_sequences, open_split, write_dataset_index, write_sequence
+    from lanegraph.sequence_format import completed_sequences, dataset_counts, open_split, write_dataset_index, write_sequence
 
     source = NuScenesSource(dataroot, version)
     available = set(source.scene_names())
@@ -204,12 +204,7 @@ def prepare_nuscenes(dataroot: str | Path, out: str | Path, version: str = "v1.0
             write_sequence(out, NuScenesScene(source, name, sweeps))
     write_dataset_index(out, source.grid, splits, {"source": {"dataset": "nuscenes", "version": version,
                                                              "camera": CHANNEL, "sweeps": sweeps}})
-    counts = {}
-    for split in splits:
-        seqs = open_split(out, split)
-        labels = [s.label(p) for s in seqs for p in s.labelled_positions()]
-        counts[split] = {"sequences": len(seqs), "frames": sum(len(s.frames) for s in seqs), "labelled": len(labels),
-                         "lanes": sum(len(g) for g in labels), "edges": sum(len(g.edges) for g in labels)}
+    counts = dataset_counts(out)
     first = next((s for split in splits for s in open_split(out, split) if s.labelled_positions()), None)
     if first is not None:
         write_label_check_picture(first, out / "check_labels.png")

@@ -231,6 +231,17 @@ def open_split(root: str | os.PathLike, split: str) -> list[DiskSequence]:
     return [DiskSequence(index.root / name) for name in index.splits[split]]
 
 
+def dataset_counts(root: str | os.PathLike) -> dict[str, dict[str, int]]:
+    """Per split of a written dataset: sequences, frames, labelled frames, lanes and edges (read back from disk)."""
+    counts = {}
+    for split in read_dataset_index(root).splits:
+        seqs = open_split(root, split)
+        labels = [s.label(p) for s in seqs for p in s.labelled_positions()]
+        counts[split] = {"sequences": len(seqs), "frames": sum(len(s.frames) for s in seqs), "labelled": len(labels),
+                         "lanes": sum(len(g) for g in labels), "edges": sum(len(g.edges) for g in labels)}
+    return counts
+
+
 def completed_sequences(root: str | os.PathLike, names: Iterable[str]) -> set[str]:
     """The names whose folders are complete (written by :func:`write_sequence`)."""
     root = Path(root)

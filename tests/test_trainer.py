@@ -4,17 +4,12 @@ import pytest
 import torch
 
 from lanegraph.config import load_config
-from lanegraph.synth_dataset import generate_dataset
-from lanegraph.synthetic_world import SynthConfig
 from lanegraph.trainer import Trainer
 
 
 @pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    generate_dataset(root, 2, seed=40, config=SynthConfig(width=160, height=96, duration_s=3.0), val_fraction=0.5,
-                     progress=False)
-    return root
+def data(tiny_dataset):
+    return tiny_dataset
 
 
 def _cfg(data, steps=6):
