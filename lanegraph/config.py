@@ -78,7 +78,7 @@ class TrainConfig:
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     seed: int = 0
-    deterministic: bool = False  # reproducible kernels (slower): no oneDNN convolutions on CPU, deterministic CUDA ops
+    deterministic: bool = False  # reproducible kernels (slower): no oneDNN convolutions on CPU, deterministic CUDA ops, no mixed precision
     val_every: int = 1000
     checkpoint_every: int = 500
     log_every: int = 20
