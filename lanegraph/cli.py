@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Callable, Sequence
 
 from lanegraph import __version__
@@ -195,6 +196,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from lanegraph.benchmarks import bench_model
 
         result = bench_model(args.checkpoint, repeats=args.repeats)
+    elif args.what == "paper":
+        from lanegraph.paper_benchmark import PaperSettings, run_paper_benchmark
+
+        command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
+            f" --out {args.out}" if args.out else "") + (f" --markdown {args.markdown}" if args.markdown else "")
+        out = args.out or ("runs/paper-smoke" if args.smoke else "runs/paper")
+        doc = args.markdown or ("runs/paper-smoke/results.md" if args.smoke else "docs/results.md")
+        plot = str(Path(doc).parent / "img" / "ablation.png")
+        full = run_paper_benchmark(out, doc, plot, PaperSettings(smoke=args.smoke), progress=not args.json, command=command)
+        result = {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in
+                  ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")}}
     elif args.what == "postmerge":
         from lanegraph.atomic_files import atomic_write_text
         from lanegraph.postmerge_tuning import tune_postmerge, tuning_markdown
@@ -383,6 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--checkpoint", help="model: the checkpoint to time (default: the shipped one); "
                        "postmerge: the single-frame model whose predictions are merged")
     bench.add_argument("--data", help="postmerge: validation data (default: synthetic:val)")
+    bench.add_argument("--smoke", action="store_true", help="paper: the whole pipeline on tiny settings (minutes)")
+    bench.add_argument("--out", help="paper: run folder (default: runs/paper, or runs/paper-smoke)")
     bench.add_argument("--repeats", type=int, default=5, help="model: timed runs per T (default: %(default)s)")
     bench.set_defaults(func=_cmd_bench)
 

@@ -52,11 +52,6 @@ def test_planned_commands_fail_with_one_clear_line(name, capsys):
     assert err.startswith(f"lanegraph {name}: error:") and "not available" in err and "\n" not in err
 
 
-def test_bench_of_a_later_release_fails_with_one_clear_line(capsys):
-    assert main(["bench", "paper"]) == 2
-    assert "not available" in capsys.readouterr().err
-
-
 def test_synth_argument_errors_are_one_line(capsys):
     assert main(["synth", "--out", "x", "--scenes", "0"]) == 2
     assert capsys.readouterr().err.strip() == "lanegraph synth: error: --scenes: expected at least 1, got 0"

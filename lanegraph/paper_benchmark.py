@@ -1,0 +1,248 @@
+"""``lanegraph bench paper``: the paper's comparison, reproduced on the synthetic benchmark with one command.
+
+Stages, each resumable (a finished stage is read back, an interrupted training resumes exactly):
+
+1. train STSU (one frame), STETR (three frames) and Ours (three frames within ±2 s; the same
+   checkpoint serves one frame) from scratch with fixed seeds — ``configs/paper-stsu.yaml``,
+   ``configs/paper-stetr.yaml`` and ``configs/synthetic.yaml``;
+2. evaluate on ``synthetic:test`` (the first ``eval_limit`` sequences) at 2 s spacing: STSU(1),
+   PostMerge(3) on STSU's single-frame estimates, STETR(3), Ours(1), Ours(3), and Ours with
+   past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint ablation);
+3. time every model (ms per output for T = 1, 3, 5; streaming for Ours);
+4. write ``docs/results.md`` (the table of DESIGN §1 beside the paper's numbers, the checks of the
+   paper's claims, training times, speed) and ``docs/img/ablation.png``.
+
+``--smoke`` runs the same pipeline with tiny models, a few steps and one sequence: it checks that
+everything fits together, not what it measures. Test frames are rendered once and kept in memory
+for all evaluations.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lanegraph.atomic_files import atomic_write_text
+from lanegraph.config import load_config
+from lanegraph.errors import InputError
+from lanegraph.lane_graph import LaneGraph
+from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.stsu_metrics import score_graphs
+
+REPO = Path(__file__).resolve().parent.parent
+CONFIGS = {"stsu": "configs/paper-stsu.yaml", "stetr": "configs/paper-stetr.yaml", "ours": "configs/synthetic.yaml"}
+# nuScenes, M-F / Detect / C-F in % (DESIGN §1).
+PAPER = {"STSU(1)": (56.7, 59.9, 55.2), "PostMerge(3)": (57.3, 59.9, 56.0), "STETR(3)": (57.2, 60.0, 61.2),
+         "Ours(1)": (58.3, 60.0, 61.0), "Ours(3)": (58.8, 60.3, 61.3)}
+SMOKE_OVERRIDES = ["model.image_width=160", "model.image_height=96", "model.d_model=32", "model.n_heads=2",
+                   "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=1", "model.n_queries=8",
+                   "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
+                   "model.weights=none", "model.backbone=resnet18", "optim.steps=2", "optim.warmup_steps=0",
+                   "data.train_limit=2", "data.val_limit=1", "val_every=1000", "checkpoint_every=1"]
+
+
+@dataclass(frozen=True)
+class PaperSettings:
+    eval_split: str = "test"
+    eval_limit: int = 20
+    spacing_s: float = 2.0
+    speed_repeats: int = 5
+    smoke: bool = False
+
+
+class _CachedFrames:
+    """A sequence whose rendered frames are kept: every evaluation reads the same test frames."""
+
+    def __init__(self, seq) -> None:
+        self.seq, self.name, self._images = seq, seq.name, {}
+
+    @property
+    def camera(self):
+        return self.seq.camera
+
+    @property
+    def frames(self):
+        return self.seq.frames
+
+    def image(self, position: int) -> np.ndarray:
+        if position not in self._images:
+            self._images[position] = self.seq.image(position)
+        return self._images[position]
+
+    def label(self, position: int):
+        return self.seq.label(position)
+
+    def labelled_positions(self) -> list[int]:
+        return self.seq.labelled_positions()
+
+
+def _train(name: str, out: Path, settings: PaperSettings, progress: bool) -> dict:
+    """Train (or resume, or read back) one model; returns its checkpoint path and training time."""
+    from lanegraph.trainer import Trainer
+
+    run = out / name
+    done = run / "done.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else [])
+    trainer = Trainer(cfg, run)
+    timing = run / "timing.json"
+    resumed = trainer.resume()
+    spent = json.loads(timing.read_text())["train_s"] if resumed and timing.exists() else 0.0
+    print(f"bench paper: training {name} from step {trainer.step} of {cfg.optim.steps}", file=sys.stderr)
+    chunk = max(cfg.checkpoint_every, 1)
+    while trainer.step < cfg.optim.steps:  # in chunks, so the time spent survives an interruption
+        t0 = time.time()
+        trainer.run(progress=progress, stop_after=chunk)
+        spent += time.time() - t0
+        atomic_write_text(timing, json.dumps({"train_s": spent, "step": trainer.step}) + "\n")
+    result = {"checkpoint": str(run / ("best.json" if (run / "best.json").exists() else "last.json")),
+              "train_s": round(spent, 1), "steps": cfg.optim.steps}
+    atomic_write_text(done, json.dumps(result) + "\n")
+    return result
+
+
+@torch.no_grad()
+def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, method: str = "model") -> dict:
+    from lanegraph.checkpoint import load_model
+    from lanegraph.prediction import predict_postmerge, predict_sample
+
+    model, _, _ = load_model(checkpoint)
+    model.eval()
+    ds = LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))
+    preds, gts = [], []
+    for i in range(len(ds)):
+        s = collate_samples([ds[i]])
+        preds.append(predict_sample(model, s) if method == "model" else predict_postmerge(model, s))
+        gts.append(LaneGraph(s["control_points"][0].double().numpy(), edges=torch.nonzero(s["adjacency"][0]).numpy(),
+                             sample_id=s["sample_id"][0]))
+    m = score_graphs(gts, preds)
+    return {k: m[k] for k in ("M-F", "Detect", "C-F")} | {"samples": m["samples"], "strict": {
+        k: m["strict"][k] for k in ("M-F", "Detect", "C-F")}}
+
+
+def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
+                        plot: str | Path = "docs/img/ablation.png", settings: PaperSettings = PaperSettings(),
+                        progress: bool = True, command: str = "lanegraph bench paper") -> dict:
+    from lanegraph.benchmarks import bench_model
+    from lanegraph.synthetic_benchmark import benchmark_sequences
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.time()
+    trained = {name: _train(name, out, settings, progress) for name in ("stsu", "stetr", "ours")}
+    limit = 1 if settings.smoke else settings.eval_limit
+    seqs = [_CachedFrames(s) for s in benchmark_sequences(settings.eval_split, limit)]
+    evals_path = out / "evaluations.json"
+    evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
+    plan = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("stsu", 1, 1, "postmerge"),
+            "STETR(3)": ("stetr", 1, 1, "model")}
+    plan.update({f"Ours(p{p},f{f})": ("ours", p, f, "model") for p in range(3) for f in range(3)})
+    for key, (name, p, f, method) in plan.items():
+        if key in evals:
+            continue
+        print(f"bench paper: evaluating {key}", file=sys.stderr)
+        t0 = time.time()
+        evals[key] = _evaluate(trained[name]["checkpoint"], seqs, p, f, settings.spacing_s, method)
+        evals[key]["eval_s"] = round(time.time() - t0, 1)
+        atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
+    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
+    speed_path = out / "speed.json"
+    speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
+    for name in ("stsu", "stetr", "ours"):
+        if name not in speed:
+            speed[name] = bench_model(trained[name]["checkpoint"], repeats=1 if settings.smoke else settings.speed_repeats,
+                                      streaming_frames=(1, 3, 5))["ms_per_output"]
+            atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
+    result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
+              "wall_s_this_run": round(time.time() - t_start, 1)}
+    _ablation_plot(evals, plot)
+    atomic_write_text(doc, results_markdown(result, command, Path(plot)))
+    atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def paper_checks(evals: dict) -> list[tuple[str, bool, str]]:
+    """The paper's findings as (claim, holds, the numbers behind it)."""
+    def v(key, metric):
+        return 100 * evals[key][metric]
+
+    checks = [
+        ("Ours(3) > Ours(1) > STSU(1) in M-F", v("Ours(3)", "M-F") > v("Ours(1)", "M-F") > v("STSU(1)", "M-F"),
+         f"{v('Ours(3)', 'M-F'):.2f} / {v('Ours(1)', 'M-F'):.2f} / {v('STSU(1)', 'M-F'):.2f}"),
+        ("Ours(3) ≥ STSU(1) + 2 points in C-F", v("Ours(3)", "C-F") >= v("STSU(1)", "C-F") + 2.0,
+         f"{v('Ours(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}"),
+        ("PostMerge(3) ≥ STSU(1) in M-F", v("PostMerge(3)", "M-F") >= v("STSU(1)", "M-F"),
+         f"{v('PostMerge(3)', 'M-F'):.2f} vs {v('STSU(1)', 'M-F'):.2f}"),
+        ("STETR(3) > STSU(1) in C-F", v("STETR(3)", "C-F") > v("STSU(1)", "C-F"),
+         f"{v('STETR(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}"),
+    ]
+    fut = [v(f"Ours(p{p},f{f})", "M-F") for p in range(3) for f in range(3)]
+    more_future = all(v(f"Ours(p{p},f{f + 1})", "M-F") > v(f"Ours(p{p},f{f})", "M-F") for p in range(3) for f in range(2))
+    checks.append(("in the ablation, adding future frames raises M-F", more_future,
+                   "M-F by past (rows) × future (columns): " + "; ".join(
+                       " ".join(f"{x:.2f}" for x in fut[3 * p:3 * p + 3]) for p in range(3))))
+    return checks
+
+
+def _ablation_plot(evals: dict, path: str | Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), dpi=110)
+    for ax, metric in zip(axes, ("M-F", "Detect", "C-F")):
+        grid = np.array([[100 * evals[f"Ours(p{p},f{f})"][metric] for f in range(3)] for p in range(3)])
+        im = ax.imshow(grid, cmap="viridis", origin="upper")
+        for p in range(3):
+            for f in range(3):
+                ax.text(f, p, f"{grid[p, f]:.1f}", ha="center", va="center",
+                        color="w" if grid[p, f] < grid.mean() else "k", fontsize=9)
+        ax.set_xticks(range(3), [str(f) for f in range(3)])
+        ax.set_yticks(range(3), [str(p) for p in range(3)])
+        ax.set_xlabel("future frames")
+        ax.set_ylabel("past frames")
+        ax.set_title(f"Ours, one checkpoint: {metric} (%)", fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def results_markdown(result: dict, command: str, plot: Path) -> str:
+    evals, speed, trained, s = result["evaluations"], result["speed"], result["trained"], result["settings"]
+    lines = ["# The paper's comparison on the synthetic benchmark", "",
+             f"Command: `{command}` (results in `runs/paper/results.json`)." + (
+                 " **Smoke run: tiny models and a few steps — these numbers check the pipeline, not the methods.**"
+                 if s["smoke"] else ""), "",
+             f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "
+             f"(first {1 if s['smoke'] else s['eval_limit']} sequences, "
+             f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (DESIGN §6). "
+             "The paper's numbers are on nuScenes, for orientation only: the domains differ.", "",
+             "| Method | Frames | M-F | Detect | C-F | paper M-F | paper Detect | paper C-F |", "|---|---|---|---|---|---|---|---|"]
+    for key in ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)"):
+        e, p = evals[key], PAPER[key]
+        frames = key[key.index("(") + 1:-1]
+        lines.append(f"| {key.split('(')[0]} | {frames} | {100 * e['M-F']:.2f} | {100 * e['Detect']:.2f} | "
+                     f"{100 * e['C-F']:.2f} | {p[0]} | {p[1]} | {p[2]} |")
+    lines += ["", "## The paper's findings, checked", "", "| claim | holds | numbers (%) |", "|---|---|---|"]
+    for claim, ok, numbers in paper_checks(evals):
+        lines.append(f"| {claim} | {'yes' if ok else '**no**'} | {numbers} |")
+    lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
+              "## Training time (this CPU, 2 cores)", "", "| model | steps | time |", "|---|---|---|"]
+    for name, t in trained.items():
+        lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min |")
+    lines += ["", "## Speed (ms per output, frames of 800×448, this CPU)", "",
+              "| model | way | T = 1 | T = 3 | T = 5 |", "|---|---|---|---|---|"]
+    for name, ms in speed.items():
+        for way, row in ms.items():
+            lines.append(f"| {name} | {way} | " + " | ".join(str(row.get(k, "–")) for k in ("1", "3", "5")) + " |")
+    return "\n".join(lines) + "\n"
