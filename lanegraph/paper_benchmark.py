@@ -163,6 +163,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "wall_s_this_run": round(time.time() - t_start, 1)}
     _ablation_plot(evals, plot)
+    result["out_dir"] = str(out)
     atomic_write_text(doc, results_markdown(result, command, Path(plot)))
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     return result
@@ -220,7 +221,7 @@ def _ablation_plot(evals: dict, path: str | Path) -> None:
 def results_markdown(result: dict, command: str, plot: Path) -> str:
     evals, speed, trained, s = result["evaluations"], result["speed"], result["trained"], result["settings"]
     lines = ["# The paper's comparison on the synthetic benchmark", "",
-             f"Command: `{command}` (results in `runs/paper/results.json`)." + (
+             f"Command: `{command}` (all numbers also in `{result['out_dir']}/results.json`)." + (
                  " **Smoke run: tiny models and a few steps — these numbers check the pipeline, not the methods.**"
                  if s["smoke"] else ""), "",
              f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "
