@@ -177,9 +177,47 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
             ms["streaming"][str(t)] = round(1000 * float(np.median(times)), 1)
         result["max_abs_diff"] = max_diff
         result["streaming_3_over_1"] = round(ms["streaming"]["3"] / ms["streaming"]["1"], 3) if "3" in ms["streaming"] else None
+        onnx_ms = _onnxruntime_ms(checkpoint or SHIPPED_CHECKPOINT, frames, repeats)
+        if onnx_ms is not None:
+            ms["onnxruntime_streaming"] = onnx_ms
     m = config.model
     result.update({"device": device, "threads": torch.get_num_threads(),
                    "model": {"kind": m.kind, "backbone": m.backbone, "input": f"{m.image_width}x{m.image_height}",
                              "alignment": getattr(m, "alignment", "warp"), "frames_given": f"{width}x{height}"},
                    "repeats": repeats})
     return result
+
+
+def _onnxruntime_ms(checkpoint, frames: tuple[int, ...], repeats: int) -> dict[str, float] | None:
+    """ONNX Runtime (CPU) ms per streaming output: the exported encoder on one new frame + the T-frame aggregator."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        return None
+    import tempfile
+
+    import numpy as np
+
+    from lanegraph.onnx_export import _example_inputs, export_onnx
+    from lanegraph.checkpoint import load_model
+
+    model, _, _ = load_model(checkpoint)
+    model.eval()
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for t in frames:
+            files = export_onnx(checkpoint, f"{tmp}/m{t}.onnx", t)
+            enc = ort.InferenceSession(str(files["encoder"]), providers=["CPUExecutionProvider"])
+            agg = ort.InferenceSession(str(files["aggregator"]), providers=["CPUExecutionProvider"])
+            (image, K, pose), (bev, mask, rel) = _example_inputs(model, t)
+            enc_feed = dict(zip([i.name for i in enc.get_inputs()], [image.numpy(), K.numpy(), pose.numpy()]))
+            agg_feed = dict(zip([i.name for i in agg.get_inputs()], [bev.numpy(), mask.numpy(), rel.numpy()]))
+            times = []
+            for r in range(repeats + 1):
+                t0 = time.perf_counter()
+                enc.run(None, enc_feed)
+                agg.run(None, agg_feed)
+                if r:  # the first run warms up
+                    times.append(time.perf_counter() - t0)
+            out[str(t)] = round(1000 * float(np.median(times)), 1)
+    return out

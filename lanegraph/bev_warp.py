@@ -116,7 +116,7 @@ def bev_sampling_grid(
     )
     if limits.max_range_m is not None:
         ground_range = torch.sqrt((dist**2 - cam_height[:, None, None] ** 2).clamp_min(0.0))
-        visible &= ground_range <= limits.max_range_m
+        visible = visible & (ground_range <= limits.max_range_m)  # not in place: exportable to ONNX
     # Invisible cells sample far outside the image, so they read zeros even without the mask.
     sample = torch.where(visible[..., None], sample, torch.full_like(sample, -2.0))
     return sample, visible[:, None]

@@ -11,15 +11,11 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Sequence
 
 from lanegraph import __version__
 from lanegraph.errors import InputError
 
-# Subcommands of DESIGN §5 that later releases fill in, with what each will do.
-_PLANNED = {
-    "export": "export a checkpoint to ONNX",
-}
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -163,6 +159,25 @@ def _cmd_prepare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    import json
+
+    from lanegraph.onnx_export import export_onnx, onnx_parity
+
+    files = export_onnx(args.checkpoint, args.out, args.frames)
+    result = {"encoder": str(files["encoder"]), "aggregator": str(files["aggregator"]), "frames": args.frames}
+    try:
+        result["max_abs_diff_onnxruntime"] = onnx_parity(args.checkpoint, files, args.frames)
+    except ImportError:
+        print("lanegraph export: onnxruntime not installed; parity not checked", file=sys.stderr)
+    print(f"lanegraph export: wrote {files['encoder']} (per frame) and {files['aggregator']} ({args.frames} frames)"
+          + (f"; ONNX Runtime vs PyTorch: max |diff| {result['max_abs_diff_onnxruntime']:.2e}"
+             if "max_abs_diff_onnxruntime" in result else ""), file=sys.stderr)
+    if args.json:
+        print(json.dumps(result))
+    return 0
+
+
 def _cmd_score(args: argparse.Namespace) -> int:
     import json
 
@@ -245,13 +260,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         for key, value in result.items():
             print(f"{key}: {value}")
     return 0
-
-
-def _planned(name: str) -> Callable[[argparse.Namespace], int]:
-    def run(args: argparse.Namespace) -> int:
-        raise InputError(f"'{name}' is not available in lanegraph {__version__} yet ({_PLANNED[name]})")
-
-    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -400,17 +408,21 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeats", type=int, default=5, help="model: timed runs per T (default: %(default)s)")
     bench.set_defaults(func=_cmd_bench)
 
-    for name, text in _PLANNED.items():
-        p = sub.add_parser(name, help=f"{text} (not yet available)", description=text)
-        p.set_defaults(func=_planned(name), accepts_any_arguments=True)
+    ex = sub.add_parser("export", help="export a checkpoint to ONNX (per-frame encoder + aggregation for T frames)",
+                        description="Write FILE.onnx (aggregation and heads for --frames frames) and FILE.encoder.onnx "
+                        "(the per-frame work), opset 18, and check them against PyTorch with ONNX Runtime.")
+    ex.add_argument("--checkpoint", required=True)
+    ex.add_argument("--out", required=True, help="FILE.onnx")
+    ex.add_argument("--frames", type=int, default=3, help="frames the aggregation graph takes (default: %(default)s)")
+    ex.add_argument("--json", action="store_true")
+    ex.set_defaults(func=_cmd_export)
+
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args, unknown = parser.parse_known_args(argv)
-    if unknown and not getattr(args, "accepts_any_arguments", False):
-        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
+    args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2

@@ -45,13 +45,6 @@ def test_demo_runs_a_checkpoint_on_a_fresh_clip(tiny_checkpoint, tmp_path):
     assert res.returncode == 2 and "checkpoint not found" in res.stderr and "Traceback" not in res.stderr
 
 
-@pytest.mark.parametrize("name", ["export"])
-def test_planned_commands_fail_with_one_clear_line(name, capsys):
-    assert main([name, "--anything"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith(f"lanegraph {name}: error:") and "not available" in err and "\n" not in err
-
-
 def test_synth_argument_errors_are_one_line(capsys):
     assert main(["synth", "--out", "x", "--scenes", "0"]) == 2
     assert capsys.readouterr().err.strip() == "lanegraph synth: error: --scenes: expected at least 1, got 0"
@@ -79,3 +72,19 @@ def test_bench_model_streams_a_resample_model(tiny_resample_checkpoint):
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert set(out["ms_per_output"]["streaming"]) == {"1", "3", "5", "8"} and out["max_abs_diff"] < 1e-3
+
+
+def test_export_writes_onnx_that_onnxruntime_reproduces(tiny_resample_checkpoint, tiny_checkpoint, tmp_path):
+    pytest.importorskip("onnxruntime", reason="the onnx extra")
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "export", "--checkpoint", str(tiny_resample_checkpoint),
+                          "--out", str(tmp_path / "ours.onnx"), "--json"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = json.loads(res.stdout)
+    assert (tmp_path / "ours.onnx").stat().st_size > 0 and (tmp_path / "ours.encoder.onnx").stat().st_size > 0
+    assert out["max_abs_diff_onnxruntime"] < 1e-3
+    import onnx
+
+    assert max(o.version for o in onnx.load(str(tmp_path / "ours.onnx")).opset_import if o.domain in ("", "ai.onnx")) == 18
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "export", "--checkpoint", str(tiny_checkpoint), "--out",
+                          str(tmp_path / "warp.onnx")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "alignment=resample" in res.stderr and not list(tmp_path.glob("warp*"))
