@@ -146,12 +146,16 @@ def warp_to_bev(
             f"expected K (N, 3, 3) and cam_from_ref_ground (N, 4, 4) with N = {n}, got "
             f"{tuple(K.shape)} and {tuple(cam_from_ref_ground.shape)}"
         )
-    sample, visible = bev_sampling_grid(K, image_size, cam_from_ref_ground, grid, limits)
-    mask = visible.to(features.dtype)
-    bev = F.grid_sample(
-        features, sample.to(features.dtype), mode="bilinear", padding_mode="zeros", align_corners=False
-    )
-    return bev * mask, mask
+    # Geometry and sampling in float32 (at least) whatever the features' precision: in bfloat16 a pixel
+    # coordinate of 400 is only known to ±2 pixels. The result is float32; later layers cast as they need.
+    # Autocast would run the einsums in bfloat16 even on float32 inputs: off for this part.
+    geo = torch.promote_types(cam_from_ref_ground.dtype, torch.float32)
+    with torch.autocast(features.device.type, enabled=False):
+        sample, visible = bev_sampling_grid(K.to(geo), image_size, cam_from_ref_ground.to(geo), grid, limits)
+        feats = features.to(torch.promote_types(features.dtype, torch.float32))
+        mask = visible.to(feats.dtype)
+        bev = F.grid_sample(feats, sample.to(feats.dtype), mode="bilinear", padding_mode="zeros", align_corners=False)
+        return bev * mask, mask
 
 
 def resample_bev(
@@ -174,16 +178,19 @@ def resample_bev(
     if mask.shape[0] != n or src_from_dst_ground.shape != (n, 4, 4):
         raise ValueError(f"expected mask (N, 1, Y, X) and src_from_dst_ground (N, 4, 4) with N = {n}, got "
                          f"{tuple(mask.shape)} and {tuple(src_from_dst_ground.shape)}")
-    dtype, device = bev.dtype, bev.device
-    centers = torch.as_tensor(grid.cell_centers(), dtype=dtype, device=device)  # (Y, X, 2)
-    rot = src_from_dst_ground[:, :3, :3].to(dtype)
-    trans = src_from_dst_ground[:, :3, 3].to(dtype)
-    x, z = centers[..., 0], centers[..., 1]
-    pts = (x[None, ..., None] * rot[:, None, None, :, 0] + z[None, ..., None] * rot[:, None, None, :, 2]
-           + trans[:, None, None, :])  # (N, Y, X, 3) ground points (x, 0, z) in the source frame
-    (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
-    sample = torch.stack([2.0 * (pts[..., 0] - x0) / (x1 - x0) - 1.0, 2.0 * (z1 - pts[..., 2]) / (z1 - z0) - 1.0], dim=-1)
-    out = F.grid_sample(bev, sample, mode="bilinear", padding_mode="zeros", align_corners=False)
-    seen = F.grid_sample(mask.to(dtype), sample, mode="bilinear", padding_mode="zeros", align_corners=False)
-    m = (seen > 0.5).to(dtype)
-    return out * m, m
+    # In float32 at least and outside autocast, as the warp (see warp_to_bev).
+    with torch.autocast(bev.device.type, enabled=False):
+        dtype, device = torch.promote_types(bev.dtype, torch.float32), bev.device
+        bev = bev.to(dtype)
+        centers = torch.as_tensor(grid.cell_centers(), dtype=dtype, device=device)  # (Y, X, 2)
+        rot = src_from_dst_ground[:, :3, :3].to(dtype)
+        trans = src_from_dst_ground[:, :3, 3].to(dtype)
+        x, z = centers[..., 0], centers[..., 1]
+        pts = (x[None, ..., None] * rot[:, None, None, :, 0] + z[None, ..., None] * rot[:, None, None, :, 2]
+               + trans[:, None, None, :])  # (N, Y, X, 3) ground points (x, 0, z) in the source frame
+        (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
+        sample = torch.stack([2.0 * (pts[..., 0] - x0) / (x1 - x0) - 1.0, 2.0 * (z1 - pts[..., 2]) / (z1 - z0) - 1.0], dim=-1)
+        out = F.grid_sample(bev, sample, mode="bilinear", padding_mode="zeros", align_corners=False)
+        seen = F.grid_sample(mask.to(dtype), sample, mode="bilinear", padding_mode="zeros", align_corners=False)
+        m = (seen > 0.5).to(dtype)
+        return out * m, m

@@ -121,8 +121,8 @@ class TemporalBEVModel(nn.Module):
         b, t = cam_from_ref_ground.shape[:2]
         if self.alignment == "warp":
             feats = self.encoder(images)  # (B·T, C, H/s, W/s)
-            bev, mask = warp_to_bev(feats, K.to(feats.dtype), self.image_size,
-                                    cam_from_ref_ground.flatten(0, 1).to(feats.dtype), self.fov_grid, self.visibility)
+            bev, mask = warp_to_bev(feats, K, self.image_size, cam_from_ref_ground.flatten(0, 1), self.fov_grid,
+                                    self.visibility)
             return self.frame_block(bev) * mask, mask  # zero where unseen
         if ref is None:
             if t > 1:
@@ -133,15 +133,14 @@ class TemporalBEVModel(nn.Module):
         own, own_mask = self.own_frame_maps(images, K, cam_from_own.repeat_interleave(t, dim=0))
         # Reference ground → each frame's own ground: (cam_from_own)⁻¹ · cam_from_ref_ground.
         own_from_ref = torch.linalg.inv(cam_from_own.double())[:, None] @ cam_from_ref_ground.double()
-        return resample_bev(own, own_mask, own_from_ref.flatten(0, 1).to(own.dtype), self.fov_grid)
+        return resample_bev(own, own_mask, own_from_ref.flatten(0, 1).float(), self.fov_grid)
 
     def own_frame_maps(self, images: torch.Tensor, K: torch.Tensor, cam_from_own_ground: torch.Tensor
                        ) -> tuple[torch.Tensor, torch.Tensor]:
         """images (N, 3, H, W) at the model's size, K (N, 3, 3), cam_from_own_ground (N, 4, 4) → each frame's
         residual-block BEV map in its own cam-ground frame (N, C, Y, X) and its mask (N, 1, Y, X)."""
         feats = self.encoder(images)
-        bev, mask = warp_to_bev(feats, K.to(feats.dtype), self.image_size, cam_from_own_ground.to(feats.dtype),
-                                self.fov_grid, self.visibility)
+        bev, mask = warp_to_bev(feats, K, self.image_size, cam_from_own_ground, self.fov_grid, self.visibility)
         return self.frame_block(bev) * mask, mask
 
     def decode(self, bev: torch.Tensor, mask: torch.Tensor, frame_mask: torch.Tensor | None = None) -> dict:

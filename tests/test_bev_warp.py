@@ -223,3 +223,23 @@ def test_resampling_another_frames_own_bev_matches_the_direct_warp():
     moved, mm = resample_bev(x, m, shift, grid)
     torch.testing.assert_close(moved[..., 4:, :], x[..., :-4, :])
     assert mm[..., :4, :].sum() == 0
+
+
+def test_mixed_precision_keeps_the_geometry_in_float32():
+    """Under bfloat16 autocast, pixel coordinates of 400 would be off by up to 2 px: the warp opts out."""
+    import torch
+
+    from lanegraph.bev_warp import resample_bev, warp_to_bev
+
+    cam = nuscenes_like_camera(400, 224, pitch_deg=1.0)
+    feats = torch.rand(1, 4, 28, 50)
+    K = torch.from_numpy(cam.K).float()[None]
+    pose = torch.from_numpy(cam_from_cam_ground(cam)).float()[None]
+    grid = BEVGrid((-20.0, 20.0), (0.0, 40.0), 0.5)
+    ref, ref_mask = warp_to_bev(feats, K, (400, 224), pose, grid)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        bev, mask = warp_to_bev(feats.bfloat16(), K, (400, 224), pose, grid)
+        moved, _ = resample_bev(ref.bfloat16(), ref_mask, torch.eye(4)[None], grid)
+    assert bev.dtype == torch.float32 and torch.equal(mask, ref_mask)
+    assert (bev - ref).abs().max() < 0.01  # only the features' own rounding to bfloat16
+    assert (moved - ref).abs().max() < 0.01
