@@ -9,7 +9,7 @@ import torch
 
 from lanegraph.checkpoint import load_model
 from lanegraph.lane_graph import LaneGraph
-from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples, open_sequences
+from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, cached_sequences, collate_samples, open_sequences
 from lanegraph.lane_graph_files import write_lane_graphs
 from lanegraph.stsu_metrics import score_graphs
 from lanegraph.errors import InputError
@@ -35,7 +35,7 @@ def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", p
         raise InputError(f"--method: expected model or postmerge, got {method!r}")
     model, _, _ = load_model(checkpoint)
     model.eval()
-    seqs = open_sequences(data, split, limit)
+    seqs = cached_sequences(open_sequences(data, split, limit))  # each frame read or rendered once
     ds = LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))
     preds, gts = [], []
     for i in tqdm(range(len(ds)), desc="eval", disable=not progress, file=sys.stderr):

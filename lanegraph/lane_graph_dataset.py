@@ -66,6 +66,60 @@ def open_sequences(spec: str, split: str | None = None, limit: int | None = None
     return seqs[:limit] if limit is not None else seqs
 
 
+class _FrameStore:
+    """One LRU store of frames shared by the sequences of a :func:`cached_sequences` call."""
+
+    def __init__(self, max_frames: int | None) -> None:
+        from collections import OrderedDict
+
+        self.max_frames, self.images = max_frames, OrderedDict()
+
+    def get(self, key, load):
+        if key in self.images:
+            self.images.move_to_end(key)
+            return self.images[key]
+        img = load()
+        self.images[key] = img
+        if self.max_frames is not None and len(self.images) > self.max_frames:
+            self.images.popitem(last=False)
+        return img
+
+
+class CachedFrames:
+    """A sequence whose decoded or rendered frames are kept in a shared store (see :func:`cached_sequences`)."""
+
+    def __init__(self, seq, store: _FrameStore) -> None:
+        self.seq, self.name, self._store = seq, seq.name, store
+
+    @property
+    def camera(self):
+        return self.seq.camera
+
+    @property
+    def frames(self):
+        return self.seq.frames
+
+    def image(self, position: int) -> np.ndarray:
+        return self._store.get((id(self), position), lambda: self.seq.image(position))
+
+    def label(self, position: int):
+        return self.seq.label(position)
+
+    def labelled_positions(self) -> list[int]:
+        return _labelled_positions(self.seq)
+
+
+def cached_sequences(sequences, max_frames: int | None = 128) -> list[CachedFrames]:
+    """Sequences that keep their last ``max_frames`` frames (all: None) between reads.
+
+    Evaluation at fixed spacing reads each keyframe up to three times (as a reference and as a
+    neighbour) and a synthetic frame costs a render; several evaluations of the same frames (the
+    paper benchmark) keep them all.
+    """
+    store = _FrameStore(max_frames)
+    return [CachedFrames(s, store) for s in sequences]
+
+
 def _labelled_positions(seq) -> list[int]:
     if hasattr(seq, "labelled_positions"):
         return list(seq.labelled_positions())

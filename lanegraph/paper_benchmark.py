@@ -32,7 +32,7 @@ from lanegraph.atomic_files import atomic_write_text
 from lanegraph.config import load_config
 from lanegraph.errors import InputError
 from lanegraph.lane_graph import LaneGraph
-from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, cached_sequences, collate_samples
 from lanegraph.stsu_metrics import score_graphs
 
 REPO = Path(__file__).resolve().parent.parent
@@ -54,32 +54,6 @@ class PaperSettings:
     spacing_s: float = 2.0
     speed_repeats: int = 5
     smoke: bool = False
-
-
-class _CachedFrames:
-    """A sequence whose rendered frames are kept: every evaluation reads the same test frames."""
-
-    def __init__(self, seq) -> None:
-        self.seq, self.name, self._images = seq, seq.name, {}
-
-    @property
-    def camera(self):
-        return self.seq.camera
-
-    @property
-    def frames(self):
-        return self.seq.frames
-
-    def image(self, position: int) -> np.ndarray:
-        if position not in self._images:
-            self._images[position] = self.seq.image(position)
-        return self._images[position]
-
-    def label(self, position: int):
-        return self.seq.label(position)
-
-    def labelled_positions(self) -> list[int]:
-        return self.seq.labelled_positions()
 
 
 def _train(name: str, out: Path, settings: PaperSettings, progress: bool) -> dict:
@@ -138,7 +112,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     t_start = time.time()
     trained = {name: _train(name, out, settings, progress) for name in ("stsu", "stetr", "ours")}
     limit = 1 if settings.smoke else settings.eval_limit
-    seqs = [_CachedFrames(s) for s in benchmark_sequences(settings.eval_split, limit)]
+    seqs = cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
     evals_path = out / "evaluations.json"
     evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
     plan = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("stsu", 1, 1, "postmerge"),

@@ -96,3 +96,28 @@ def test_benchmark_splits_are_fixed_and_disjoint():
 
     with pytest.raises(InputError, match="unknown split"):
         open_sequences("synthetic:nope")
+
+
+def test_cached_sequences_read_each_frame_once_and_stay_bounded():
+    from lanegraph.lane_graph_dataset import cached_sequences
+
+    seq = LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))
+    calls = []
+    original = seq.image
+
+    def counting(position):
+        calls.append(position)
+        return original(position)
+
+    seq.image = counting
+    (cached,) = cached_sequences([seq], max_frames=16)
+    ds = LaneGraphDataset([cached], FrameSampling(1, 1, spacing_s=1.0))
+    plain = LaneGraphDataset([LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))],
+                             FrameSampling(1, 1, spacing_s=1.0))
+    for i in range(len(ds)):
+        assert torch.equal(ds[i]["images"], plain[i]["images"])
+    assert len(calls) == len(set(calls))  # in-order reading: every frame rendered once
+    (small,) = cached_sequences([seq], max_frames=4)
+    for i in range(len(ds)):
+        LaneGraphDataset([small], FrameSampling(1, 1, spacing_s=1.0))[i]
+    assert len(small._store.images) == 4  # bounded
