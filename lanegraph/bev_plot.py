@@ -116,7 +116,7 @@ def plot_labels_on_map(map_centerlines: list[np.ndarray], graphs: list[LaneGraph
     for c in map_centerlines:
         ax.plot(c[:, 0], c[:, 1], color="0.65", lw=0.8, zorder=1)
     colors = lane_colors(max(len(graphs), 1))
-    (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
+    (x0, x1), (_, z1) = grid.x_range_m, grid.z_range_m
     for k, (g, pose) in enumerate(zip(graphs, world_from_cam_grounds)):
         def to_world(xz):
             xz = np.asarray(xz, dtype=np.float64).reshape(-1, 2)

@@ -30,8 +30,7 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
 
     from lanegraph.atomic_files import atomic_write_text
     from lanegraph.checkpoint import load_model
-    from lanegraph.lane_graph import LaneGraph
-    from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples
+    from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples, sample_truth
     from lanegraph.lane_graph_files import write_lane_graphs
     from lanegraph.prediction import predict_sample, prediction_picture, write_picture
     from lanegraph.stsu_metrics import score_graphs
@@ -56,8 +55,7 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
     for i in tqdm(range(len(ds)), desc="demo", disable=not progress, file=sys.stderr):
         raw = ds[i]
         graph = predict_sample(model, collate_samples([raw]))
-        truth = LaneGraph(raw["control_points"].double().numpy(), edges=torch.nonzero(raw["adjacency"]).numpy(),
-                          sample_id=raw["sample_id"])
+        truth = sample_truth(raw)
         preds.append(graph)
         truths.append(truth)
         image = raw["images"][raw["ref"]].permute(1, 2, 0).numpy()

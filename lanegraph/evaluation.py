@@ -9,7 +9,8 @@ import torch
 
 from lanegraph.checkpoint import load_model
 from lanegraph.lane_graph import LaneGraph
-from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, cached_sequences, collate_samples, open_sequences
+from lanegraph.lane_graph_dataset import (FrameSampling, LaneGraphDataset, cached_sequences, collate_samples,
+                                          open_sequences, sample_truth)
 from lanegraph.lane_graph_files import write_lane_graphs
 from lanegraph.stsu_metrics import score_graphs
 from lanegraph.errors import InputError
@@ -29,24 +30,32 @@ def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", p
     single-frame models). Predictions (every query, every pair) go to ``predictions_out`` as JSON
     Lines when given.
     """
+    model, _, _ = load_model(checkpoint)
+    seqs = cached_sequences(open_sequences(data, split, limit))  # each frame read or rendered once
+    result, preds = evaluate_model(model, seqs, past, future, spacing_s, method, postmerge_thresholds, progress)
+    if predictions_out is not None:
+        write_lane_graphs(predictions_out, preds)
+    result.update({"frames": {"past": past, "future": future, "spacing_s": spacing_s}, "data": data, "split": split,
+                   "method": method})
+    return result
+
+
+@torch.no_grad()
+def evaluate_model(model: torch.nn.Module, sequences: list, past: int = 1, future: int = 1, spacing_s: float = 2.0,
+                   method: str = "model", postmerge_thresholds: PostMergeThresholds = PostMergeThresholds(),
+                   progress: bool = False) -> tuple[dict, list[LaneGraph]]:
+    """Every labelled frame of ``sequences`` predicted (by the model or by PostMerge) and scored:
+    (STSU's metrics with the strict variant, the predictions)."""
     from tqdm import tqdm
 
     if method not in ("model", "postmerge"):
         raise InputError(f"--method: expected model or postmerge, got {method!r}")
-    model, _, _ = load_model(checkpoint)
     model.eval()
-    seqs = cached_sequences(open_sequences(data, split, limit))  # each frame read or rendered once
-    ds = LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))
+    ds = LaneGraphDataset(sequences, FrameSampling(past, future, spacing_s=spacing_s))
     preds, gts = [], []
     for i in tqdm(range(len(ds)), desc="eval", disable=not progress, file=sys.stderr):
-        s = collate_samples([ds[i]])
+        raw = ds[i]
+        s = collate_samples([raw])
         preds.append(predict_sample(model, s) if method == "model" else predict_postmerge(model, s, postmerge_thresholds))
-        adj = s["adjacency"][0]
-        gts.append(LaneGraph(s["control_points"][0].double().numpy(), edges=torch.nonzero(adj).numpy(),
-                             sample_id=s["sample_id"][0]))
-    if predictions_out is not None:
-        write_lane_graphs(predictions_out, preds)
-    result = score_graphs(gts, preds)
-    result.update({"frames": {"past": past, "future": future, "spacing_s": spacing_s}, "data": data, "split": split,
-                   "method": method})
-    return result
+        gts.append(sample_truth(raw))
+    return score_graphs(gts, preds), preds

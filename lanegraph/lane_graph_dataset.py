@@ -227,6 +227,12 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         }
 
 
+def sample_truth(sample: dict) -> LaneGraph:
+    """The ground truth of one (uncollated) sample as a LaneGraph: its lanes, edges and sample_id."""
+    return LaneGraph(sample["control_points"].cpu().double().numpy(),
+                     edges=torch.nonzero(sample["adjacency"].cpu()).numpy(), sample_id=sample["sample_id"])
+
+
 def collate_samples(samples: list[dict]) -> dict:
     """Batch samples with different numbers of frames: T padded to the largest, ``frame_mask`` (B, T) marks real frames.
 

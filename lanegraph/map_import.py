@@ -19,11 +19,15 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lanegraph.errors import InputError
 from lanegraph.road_network import SPACING_M, Lane, Marking, RoadNetwork, Surface
+
+if TYPE_CHECKING:
+    from lanegraph.synthetic_world import GivenWorld
 
 EARTH_RADIUS_M = 6_378_137.0
 

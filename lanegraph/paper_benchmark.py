@@ -26,14 +26,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from lanegraph.atomic_files import atomic_write_text
 from lanegraph.config import load_config
-from lanegraph.errors import InputError
-from lanegraph.lane_graph import LaneGraph
-from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, cached_sequences, collate_samples
-from lanegraph.stsu_metrics import score_graphs
+from lanegraph.lane_graph_dataset import cached_sequences
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIGS = {"stsu": "configs/paper-stsu.yaml", "stetr": "configs/paper-stetr.yaml", "ours": "configs/synthetic.yaml"}
@@ -82,21 +78,12 @@ def _train(name: str, out: Path, settings: PaperSettings, progress: bool) -> dic
     return result
 
 
-@torch.no_grad()
 def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, method: str = "model") -> dict:
     from lanegraph.checkpoint import load_model
-    from lanegraph.prediction import predict_postmerge, predict_sample
+    from lanegraph.evaluation import evaluate_model
 
     model, _, _ = load_model(checkpoint)
-    model.eval()
-    ds = LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))
-    preds, gts = [], []
-    for i in range(len(ds)):
-        s = collate_samples([ds[i]])
-        preds.append(predict_sample(model, s) if method == "model" else predict_postmerge(model, s))
-        gts.append(LaneGraph(s["control_points"][0].double().numpy(), edges=torch.nonzero(s["adjacency"][0]).numpy(),
-                             sample_id=s["sample_id"][0]))
-    m = score_graphs(gts, preds)
+    m, _ = evaluate_model(model, seqs, past, future, spacing_s, method)
     return {k: m[k] for k in ("M-F", "Detect", "C-F")} | {"samples": m["samples"], "strict": {
         k: m["strict"][k] for k in ("M-F", "Detect", "C-F")}}
 

@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lanegraph.bev_grid import TARGET_GRID
 from lanegraph.cam_ground import cam_from_cam_ground
 from lanegraph.camera import Camera
 from lanegraph.errors import InputError
@@ -165,7 +164,7 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     from tqdm import tqdm
 
     from lanegraph.checkpoint import load_model
-    from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples
+    from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples, sample_truth
     from lanegraph.lane_graph_files import write_lane_graphs
     from lanegraph.stsu_metrics import score_graphs
 
@@ -191,8 +190,7 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
         preds.append(graph)
         truth = None
         if raw["labelled"]:
-            truth = LaneGraph(raw["control_points"].double().numpy(), edges=torch.nonzero(raw["adjacency"]).numpy(),
-                              sample_id=raw["sample_id"])
+            truth = sample_truth(raw)
             truths.append((truth, graph))
         if step and i % step == 0 and written < max_pictures:
             si, pos = ds.index[i]

@@ -32,7 +32,7 @@ from lanegraph.scene_objects import place_static_objects, place_traffic
 from lanegraph.scene_renderer import LightStyle, SceneRenderer
 from lanegraph.sequence_format import FrameInfo
 from lanegraph.terrain import Terrain
-from lanegraph.transforms import compose, invert_rigid, make_rigid, rotation_from_rpy, transform_points
+from lanegraph.transforms import compose, make_rigid, rotation_from_rpy, transform_points
 
 @dataclass(frozen=True)
 class SynthConfig:

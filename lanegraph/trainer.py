@@ -28,8 +28,8 @@ import torch
 from lanegraph.checkpoint import read_checkpoint, save_checkpoint
 from lanegraph.config import TrainConfig, build_model, config_from_dict, config_to_dict
 from lanegraph.errors import InputError
-from lanegraph.lane_graph import LaneGraph
-from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, collate_samples, open_sequences
+from lanegraph.lane_graph_dataset import (FrameSampling, LaneGraphDataset, SceneGroupedSampler, collate_samples,
+                                          open_sequences, sample_truth)
 from lanegraph.lane_losses import LaneGraphLoss, weighted_total
 from lanegraph.stsu_metrics import STSUMetrics
 from lanegraph.prediction import predict_sample
@@ -223,10 +223,8 @@ class Trainer:
         self.model.eval()
         metrics = STSUMetrics()
         for i in range(len(self.val_set)):
-            s = _to_device(collate_samples([self.val_set[i]]), self.device)
-            graph = predict_sample(self.model, s)
-            adj = s["adjacency"][0].cpu()
-            metrics.update(graph, LaneGraph(s["control_points"][0].cpu().double().numpy(), edges=torch.nonzero(adj).numpy()))
+            raw = self.val_set[i]
+            metrics.update(predict_sample(self.model, _to_device(collate_samples([raw]), self.device)), sample_truth(raw))
         return metrics.compute()
 
     # ----------------------------------------------------------- checkpoints

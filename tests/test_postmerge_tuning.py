@@ -1,5 +1,3 @@
-import pytest
-
 from lanegraph.cli import main
 from lanegraph.postmerge_tuning import tune_postmerge, tuning_markdown
 
