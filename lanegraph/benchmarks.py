@@ -140,7 +140,7 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
         cam_from_ref = cam_from_reference_ground(camera.ego_from_cam, np.stack([poses[i] for i in idx]), poses[last])
         sample = {"images": torch.from_numpy(np.stack([images[i] for i in idx]).transpose(0, 3, 1, 2).copy())[None].to(device),
                   "K": torch.from_numpy(np.repeat(camera.K[None], t, 0)).float()[None].to(device),
-                  "cam_from_ref_ground": torch.from_numpy(cam_from_ref).float()[None].to(device),
+                  "cam_from_ref_ground": torch.from_numpy(cam_from_ref)[None].to(device),  # float64 as datasets give it
                   "frame_mask": None, "ref": torch.tensor([t - 1], device=device), "sample_id": ["bench"]}
         return predict_sample(model, sample)
 

@@ -179,17 +179,22 @@ def resample_bev(
         raise ValueError(f"expected mask (N, 1, Y, X) and src_from_dst_ground (N, 4, 4) with N = {n}, got "
                          f"{tuple(mask.shape)} and {tuple(src_from_dst_ground.shape)}")
     # In float32 at least and outside autocast, as the warp (see warp_to_bev).
+    # The sampling points in the transform's precision (float64 where the caller keeps it so): then two
+    # ways of deriving the same transform in float64 sample the same points, and masks thresholded at
+    # 0.5 do not flip at their edges (what makes streaming outputs equal recomputed ones).
     with torch.autocast(bev.device.type, enabled=False):
         dtype, device = torch.promote_types(bev.dtype, torch.float32), bev.device
+        geo = torch.promote_types(src_from_dst_ground.dtype, dtype)
         bev = bev.to(dtype)
-        centers = torch.as_tensor(grid.cell_centers(), dtype=dtype, device=device)  # (Y, X, 2)
-        rot = src_from_dst_ground[:, :3, :3].to(dtype)
-        trans = src_from_dst_ground[:, :3, 3].to(dtype)
+        centers = torch.as_tensor(grid.cell_centers(), dtype=geo, device=device)  # (Y, X, 2)
+        rot = src_from_dst_ground[:, :3, :3].to(geo)
+        trans = src_from_dst_ground[:, :3, 3].to(geo)
         x, z = centers[..., 0], centers[..., 1]
         pts = (x[None, ..., None] * rot[:, None, None, :, 0] + z[None, ..., None] * rot[:, None, None, :, 2]
                + trans[:, None, None, :])  # (N, Y, X, 3) ground points (x, 0, z) in the source frame
         (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
         sample = torch.stack([2.0 * (pts[..., 0] - x0) / (x1 - x0) - 1.0, 2.0 * (z1 - pts[..., 2]) / (z1 - z0) - 1.0], dim=-1)
+        sample = sample.to(dtype)
         out = F.grid_sample(bev, sample, mode="bilinear", padding_mode="zeros", align_corners=False)
         seen = F.grid_sample(mask.to(dtype), sample, mode="bilinear", padding_mode="zeros", align_corners=False)
         m = (seen > 0.5).to(dtype)

@@ -187,7 +187,8 @@ class LaneGraphDataset(torch.utils.data.Dataset):
 
         - ``images`` (T, 3, H, W) uint8 RGB, frames in time order; ``ref`` the reference's place in T
         - ``K`` (T, 3, 3), ``ego_from_cam`` (4, 4), ``world_from_ego`` (T, 4, 4)
-        - ``cam_from_ref_ground`` (T, 4, 4) float32: reference cam-ground → each frame's camera
+        - ``cam_from_ref_ground`` (T, 4, 4) float64: reference cam-ground → each frame's camera (float64 so
+          that the model's sampling points match those a streaming predictor derives from the poses)
         - ``offsets_s`` (T,) times relative to the reference
         - ``control_points`` (G, 3, 2) metres, ``adjacency`` (G, G) bool, ``centerlines`` (Y, X) uint8
         - ``sample_id``, ``missing`` (requested frames not available), ``labelled``
@@ -215,7 +216,7 @@ class LaneGraphDataset(torch.utils.data.Dataset):
             "K": torch.from_numpy(np.repeat(cam.K[None], len(positions), axis=0)).float(),
             "ego_from_cam": torch.from_numpy(cam.ego_from_cam).float(),
             "world_from_ego": torch.from_numpy(poses),
-            "cam_from_ref_ground": torch.from_numpy(cam_from_ref).float(),
+            "cam_from_ref_ground": torch.from_numpy(cam_from_ref),
             "offsets_s": torch.tensor([seq.frames[p].timestamp_s - t_ref for p in positions], dtype=torch.float32),
             "ref": ref,
             "control_points": torch.from_numpy(graph.control_points).float(),

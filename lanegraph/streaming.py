@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from lanegraph.bev_warp import resample_bev
-from lanegraph.cam_ground import cam_from_cam_ground
+from lanegraph.cam_ground import cam_from_cam_ground, ego_from_cam_ground
 from lanegraph.camera import Camera
 from lanegraph.errors import InputError
 from lanegraph.image_encoder import fit_images_to_model
@@ -55,8 +55,9 @@ class StreamingPredictor:
             raise InputError("past and future must be >= 0 and spacing_s > 0")
         self.model, self.camera = model.eval(), camera
         self.past, self.future, self.spacing_s = past, future, spacing_s
-        self._cam_from_ground = torch.from_numpy(cam_from_cam_ground(camera)).float()
-        self._ego_from_ground = compose(camera.ego_from_cam, invert_rigid(cam_from_cam_ground(camera)))
+        # Geometry stays float64 (as a recompute given float64 poses keeps it): the same sampling points.
+        self._cam_from_ground = torch.from_numpy(cam_from_cam_ground(camera))
+        self._ego_from_ground = ego_from_cam_ground(camera.ego_from_cam)  # as cam_from_reference_ground has it
         self._frames: deque[_Frame] = deque()
         self._dt: float | None = None
         self.backbone_passes = 0
@@ -110,7 +111,7 @@ class StreamingPredictor:
         own_from_ref = np.stack([invert_rigid(compose(f.world_from_ego, self._ego_from_ground)) @ world_from_ref_ground
                                  for f in chosen])
         bev, mask = resample_bev(torch.cat([f.bev for f in chosen]), torch.cat([f.mask for f in chosen]),
-                                 torch.from_numpy(own_from_ref).float(), self.model.fov_grid)
+                                 torch.from_numpy(own_from_ref), self.model.fov_grid)
         out = self.model.decode(bev[None], mask[None])
         graph = outputs_to_lane_graphs(out)[0]
         graph.extras["timestamp_s"] = ref.timestamp_s

@@ -133,7 +133,7 @@ class TemporalBEVModel(nn.Module):
         own, own_mask = self.own_frame_maps(images, K, cam_from_own.repeat_interleave(t, dim=0))
         # Reference ground → each frame's own ground: (cam_from_own)⁻¹ · cam_from_ref_ground.
         own_from_ref = torch.linalg.inv(cam_from_own.double())[:, None] @ cam_from_ref_ground.double()
-        return resample_bev(own, own_mask, own_from_ref.flatten(0, 1).float(), self.fov_grid)
+        return resample_bev(own, own_mask, own_from_ref.flatten(0, 1), self.fov_grid)  # float64 geometry
 
     def own_frame_maps(self, images: torch.Tensor, K: torch.Tensor, cam_from_own_ground: torch.Tensor
                        ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -71,7 +71,7 @@ def test_bench_model_streams_a_resample_model(tiny_resample_checkpoint):
                          timeout=300)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
-    assert set(out["ms_per_output"]["streaming"]) == {"1", "3", "5", "8"} and out["max_abs_diff"] < 1e-3
+    assert set(out["ms_per_output"]["streaming"]) == {"1", "3", "5", "8"} and out["max_abs_diff"] <= 1e-5
 
 
 def test_export_writes_onnx_that_onnxruntime_reproduces(tiny_resample_checkpoint, tiny_checkpoint, tmp_path):
@@ -81,7 +81,7 @@ def test_export_writes_onnx_that_onnxruntime_reproduces(tiny_resample_checkpoint
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout)
     assert (tmp_path / "ours.onnx").stat().st_size > 0 and (tmp_path / "ours.encoder.onnx").stat().st_size > 0
-    assert out["max_abs_diff_onnxruntime"] < 1e-3
+    assert out["max_abs_diff_onnxruntime"] <= 1e-4
     import onnx
 
     assert max(o.version for o in onnx.load(str(tmp_path / "ours.onnx")).opset_import if o.domain in ("", "ai.onnx")) == 18

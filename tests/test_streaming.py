@@ -37,8 +37,8 @@ def test_streaming_outputs_equal_recomputed_ones_with_one_backbone_pass_per_fram
         sample = collate_samples([ds[ref_pos]])
         with torch.no_grad():
             again = predict_sample(model, sample)
-        np.testing.assert_allclose(graph.control_points, again.control_points, atol=1e-4)
-        np.testing.assert_allclose(graph.scores, again.scores, atol=1e-4)
+        np.testing.assert_allclose(graph.control_points, again.control_points, atol=1e-5)
+        np.testing.assert_allclose(graph.scores, again.scores, atol=1e-6)
         compared += 1
     assert stream.backbone_passes == len(seq.frames)
     assert compared >= len(seq.frames) - 6 * future - 1  # every frame that has its future frames gets an output
