@@ -26,6 +26,9 @@ FORMAT = "lanegraph-checkpoint/1"
 
 def _paths(path: str | os.PathLike) -> tuple[Path, Path]:
     p = Path(path)
+    if p.suffix.lower() in (".pt", ".pth", ".ckpt", ".pkl", ".pickle", ".bin", ".tar"):
+        raise InputError(f"{p}: not a lanegraph checkpoint (NAME.json + NAME.safetensors); pickled files such as "
+                         "torch.save output are never unpickled here")
     stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
     return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
 

@@ -25,6 +25,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         for name, path in write_example(args.out).items():
             print(f"{name}: {path}", file=sys.stderr)
         return 0
+    if args.video:
+        from lanegraph.demo import run_video_demo
+
+        result = run_video_demo(args.out, args.checkpoint, args.seed, args.duration, progress=not args.quiet)
+        print(f"lanegraph demo --video: {result['frames']} frames streamed, {result['graphs']} lane graphs "
+              f"(past {result['window']['past']} frame(s) {result['window']['spacing_s']} s apart, causal) in "
+              f"{result['seconds']} s", file=sys.stderr)
+        for name in ("overlay", "still", "predictions"):
+            print(f"  {name}: {result[name]}", file=sys.stderr)
+        print(f"  input: {result['input']['video']} (+ poses.jsonl, camera.json)", file=sys.stderr)
+        return 0
     from lanegraph.demo import run_demo
 
     result = run_demo(args.out, args.checkpoint, args.seed, args.duration, progress=not args.quiet)
@@ -280,6 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--duration", type=float, default=12.0, help="seconds of clip (default: %(default)s)")
     demo.add_argument("--example", action="store_true",
                       help="instead, draw the built-in example scene through the geometry alone (no model)")
+    demo.add_argument("--video", action="store_true",
+                      help="instead, write the clip as MP4 + poses + camera.json and run predict --video on it "
+                           "(streaming; overlay.mp4 and a still, overlay.png)")
     demo.add_argument("--quiet", action="store_true", help="no progress bar")
     demo.set_defaults(func=_cmd_demo)
 

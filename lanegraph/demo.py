@@ -91,3 +91,62 @@ def _overview(pictures: list[Path], path: Path, n: int = 4) -> None:
     rows = [cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB) for p in picks]
     width = min(r.shape[1] for r in rows)
     write_picture(path, np.concatenate([r[:, :width] for r in rows], axis=0))
+
+
+def write_demo_drive(out_dir: str | Path, seed: int = DEMO_SEED, duration_s: float = 12.0) -> dict[str, Path]:
+    """A fresh synthetic clip as a user's recording would come: ``drive.mp4`` (its frame rate),
+    ``poses.jsonl`` (timestamp + world_from_ego 4×4 per frame) and ``camera.json``."""
+    import cv2
+
+    from lanegraph.atomic_files import atomic_write_text
+    from lanegraph.synthetic_benchmark import LazySyntheticSequence
+    from lanegraph.synthetic_world import SynthConfig
+
+    cfg = SynthConfig(duration_s=duration_s)
+    clip = LazySyntheticSequence(seed, cfg)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    video, partial = out / "drive.mp4", out / ".drive.partial.mp4"
+    writer = cv2.VideoWriter(str(partial), cv2.VideoWriter_fourcc(*"mp4v"), cfg.rate_hz, (clip.camera.width, clip.camera.height))
+    try:
+        for pos in range(len(clip.frames)):
+            writer.write(cv2.cvtColor(clip.image(pos), cv2.COLOR_RGB2BGR))
+    finally:
+        writer.release()
+    partial.replace(video)
+    # Frame times of the video are k / rate; the poses are given at the same times.
+    poses = "".join(json.dumps({"timestamp_s": k / cfg.rate_hz, "world_from_ego": f.world_from_ego.tolist()}) + "\n"
+                    for k, f in enumerate(clip.frames))
+    atomic_write_text(out / "poses.jsonl", poses)
+    atomic_write_text(out / "camera.json", json.dumps(clip.camera.to_dict(), indent=1) + "\n")
+    return {"video": video, "poses": out / "poses.jsonl", "camera": out / "camera.json"}
+
+
+def run_video_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: int = DEMO_SEED,
+                   duration_s: float = 12.0, progress: bool = True) -> dict:
+    """``lanegraph demo --video``: a synthetic drive written as MP4 + poses + camera.json, then
+    ``lanegraph predict --video`` on it (streaming, causal); a still of the overlay video as ``overlay.png``."""
+    import cv2
+
+    from lanegraph.prediction import write_picture
+    from lanegraph.video_input import run_video_prediction
+
+    t0 = time.time()
+    checkpoint = Path(checkpoint) if checkpoint is not None else SHIPPED_CHECKPOINT
+    if not checkpoint.exists():
+        raise InputError(f"{checkpoint}: checkpoint not found")
+    out = Path(out_dir)
+    files = write_demo_drive(out / "input", seed, duration_s)
+    result = run_video_prediction(checkpoint, files["video"], files["poses"], files["camera"], out, progress=progress)
+    # A frame of the overlay video itself (read back from the MP4), two thirds through the drive.
+    cap = cv2.VideoCapture(str(result["overlay"]))
+    count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.set(cv2.CAP_PROP_POS_FRAMES, max(0, (2 * count) // 3))
+    ok, frame = cap.read()
+    cap.release()
+    if not ok:
+        raise InputError(f"{result['overlay']}: could not read back a frame of the overlay video")
+    still = out / "overlay.png"
+    write_picture(still, cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+    return {**result, "input": {k: str(v) for k, v in files.items()}, "still": str(still),
+            "seconds": round(time.time() - t0, 1)}

@@ -196,13 +196,14 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         si, ref_pos = self.index[item]
         seq = self.sequences[si]
         positions, ref, missing = self.frame_positions(item)
+        cam = seq.camera
+        poses = np.stack([seq.frames[p].world_from_ego for p in positions])
+        images = np.stack([seq.image(p) for p in positions])  # (T, H, W, 3)
+        # Said once the frames have loaded (a bad image is then the only line a failing run prints).
         if missing and not self._warned_missing:
             print(f"lanegraph: {seq.name}: {missing} requested frame(s) around frame {seq.frames[ref_pos].index} are "
                   "outside the sequence; using the frames available (reported once)", file=sys.stderr)
             self._warned_missing = True
-        cam = seq.camera
-        poses = np.stack([seq.frames[p].world_from_ego for p in positions])
-        images = np.stack([seq.image(p) for p in positions])  # (T, H, W, 3)
         graph = seq.label(ref_pos)
         labelled = graph is not None
         if graph is None:

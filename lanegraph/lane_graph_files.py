@@ -16,16 +16,42 @@ from lanegraph.errors import InputError
 from lanegraph.lane_graph import LaneGraph
 
 
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a number JSON allows")
+class _NonFinite:
+    """Stands in for a NaN/Infinity while parsing, so that the error can name where it was."""
+
+    def __init__(self, word: str) -> None:
+        self.word = word
+
+
+def _find_non_finite(obj: object, where: str = "") -> tuple[str, str] | None:
+    """(field path such as ``K[0][0]``, the word) of the first NaN/Infinity in a parsed document."""
+    if isinstance(obj, _NonFinite):
+        return where or "value", obj.word
+    items = obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ()
+    for key, value in items:
+        found = _find_non_finite(value, f"{where}.{key}" if isinstance(key, str) and where else
+                                 key if isinstance(key, str) else f"{where}[{key}]")
+        if found:
+            return found
+    return None
 
 
 def parse_json(text: str, source: str) -> object:
-    """``json.loads`` that rejects NaN/Infinity and reports errors as one line naming ``source``."""
+    """``json.loads`` that rejects NaN/Infinity (naming the field) and reports errors as one line naming ``source``."""
+    seen: list[_NonFinite] = []
+
+    def constant(word: str) -> _NonFinite:
+        seen.append(_NonFinite(word))
+        return seen[-1]
+
     try:
-        return json.loads(text, parse_constant=_reject_constant)
+        obj = json.loads(text, parse_constant=constant)
     except ValueError as e:
         raise InputError(f"{source}: malformed JSON ({e})") from None
+    if seen:  # only then is the document walked: no cost for ordinary files
+        field, word = _find_non_finite(obj) or ("value", seen[0].word)
+        raise InputError(f"{source}: {field}: {word} is not a number JSON allows")
+    return obj
 
 
 def read_json_file(path: str | os.PathLike) -> object:

@@ -176,6 +176,9 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     sampling = FrameSampling(d.past if past is None else past, d.future if future is None else future,
                              spacing_s=d.eval_spacing_s if spacing_s is None else spacing_s)
     seqs = open_prediction_input(input_path, split)
+    for seq in seqs:
+        if hasattr(seq, "check_images"):  # files on disk: refuse a bad image before anything is written
+            seq.check_images()
     ds = LaneGraphDataset(seqs, sampling, positions=[reference_positions(s, every) for s in seqs])
     out = Path(out_dir)
     pictures = out / "pictures"

@@ -190,6 +190,24 @@ class DiskSequence:
                              f"{self.camera.width}x{self.camera.height}")
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
+    def check_images(self) -> None:
+        """Every image present, readable as an image and of the camera's size, from its header alone
+        (fast): a run on user data can refuse a bad file before it writes anything."""
+        from PIL import Image, UnidentifiedImageError
+
+        for name in self._images:
+            path = self.folder / name
+            try:
+                with Image.open(path) as img:
+                    size = img.size
+            except FileNotFoundError:
+                raise InputError(f"{path}: image file not found") from None
+            except (UnidentifiedImageError, OSError):
+                raise InputError(f"{path}: not a readable image (corrupt or unsupported format)") from None
+            if size != (self.camera.width, self.camera.height):
+                raise InputError(f"{path}: image is {size[0]}x{size[1]} but camera.json says "
+                                 f"{self.camera.width}x{self.camera.height}")
+
     def label(self, position: int) -> LaneGraph | None:
         return self._labels.get(position)
 

@@ -276,6 +276,7 @@ class Trainer:
         from tqdm import tqdm
 
         main = self.rank == 0
+        self._truncate_log()  # a run killed before its first checkpoint restarts at 0: its lines go
         log = (self.out / "log.jsonl").open("a", encoding="utf-8") if main else None
         cfg = self.cfg
         bar = tqdm(total=cfg.optim.steps, initial=self.step, disable=not (progress and main), file=sys.stderr, desc="train")

@@ -20,7 +20,7 @@ import numpy as np
 
 from lanegraph.errors import InputError
 from lanegraph.pose_track import PoseTrack
-from lanegraph.transforms import make_rigid, rotation_from_quaternion
+from lanegraph.transforms import check_rigid, make_rigid, rotation_from_quaternion
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 
@@ -40,7 +40,7 @@ def read_poses(path: str | Path) -> PoseTrack:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: pose file not found")
-    times, poses = [], []
+    times, poses, lines = [], [], []  # lines: each row's line number, for errors
     if path.suffix.lower() == ".csv":
         with path.open(newline="", encoding="utf-8") as f:
             rows = csv.DictReader(f)
@@ -53,11 +53,14 @@ def read_poses(path: str | Path) -> PoseTrack:
             for line_no, row in enumerate(rows, start=2):
                 where = f"{path}:{line_no}"
                 times.append(_number(row["timestamp_s"], f"{where}: timestamp_s"))
+                lines.append(line_no)
                 if set(matrix) <= set(fields):
                     poses.append(np.array([_number(row[k], f"{where}: {k}") for k in matrix]).reshape(4, 4))
+                    _check_pose_row(times, poses, lines, where, "m00..m33")
                 else:
                     v = [_number(row[k], f"{where}: {k}") for k in quat]
-                    poses.append(make_rigid(rotation_from_quaternion(v[3:]), np.array(v[:3])))
+                    poses.append(make_rigid(_rotation(v[3:], where), np.array(v[:3])))
+                    _check_pose_row(times, poses, lines, where, "qw,qx,qy,qz")
     else:
         from lanegraph.lane_graph_files import parse_json
 
@@ -69,6 +72,7 @@ def read_poses(path: str | Path) -> PoseTrack:
             if not isinstance(obj, dict) or "timestamp_s" not in obj:
                 raise InputError(f"{where}: expected an object with timestamp_s")
             times.append(_number(obj["timestamp_s"], f"{where}: timestamp_s"))
+            lines.append(line_no)
             if "world_from_ego" in obj:
                 m = np.asarray(obj["world_from_ego"], dtype=object)
                 if m.shape != (4, 4):
@@ -79,13 +83,28 @@ def read_poses(path: str | Path) -> PoseTrack:
                 q = [_number(x, f"{where}: rotation") for x in obj["rotation"]]
                 if len(t) != 3 or len(q) != 4:
                     raise InputError(f"{where}: translation needs 3 numbers and rotation 4 (w, x, y, z)")
-                poses.append(make_rigid(rotation_from_quaternion(q), np.array(t)))
+                poses.append(make_rigid(_rotation(q, where), np.array(t)))
             else:
                 raise InputError(f"{where}: expected world_from_ego, or translation and rotation")
+            _check_pose_row(times, poses, lines, where, "world_from_ego" if "world_from_ego" in obj else "rotation")
     if not times:
         raise InputError(f"{path}: no poses")
-    order = np.argsort(times, kind="stable")
-    return PoseTrack(np.asarray(times)[order], np.stack(poses)[order], str(path))
+    return PoseTrack(np.asarray(times), np.stack(poses), str(path))
+
+
+def _rotation(wxyz: list[float], where: str) -> np.ndarray:
+    try:
+        return rotation_from_quaternion(wxyz)
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None
+
+
+def _check_pose_row(times: list[float], poses: list[np.ndarray], lines: list[int], where: str, field: str) -> None:
+    """The newest row read: its timestamp after the previous one's, its pose rigid (errors name the line)."""
+    if len(times) > 1 and times[-1] <= times[-2]:
+        raise InputError(f"{where}: timestamp_s: {times[-1]} is not after line {lines[-2]}'s {times[-2]} "
+                         "(timestamps must increase)")
+    check_rigid(poses[-1], f"{where}: {field}")
 
 
 def video_frames(path: str | Path, fps: float | None = None) -> Iterator[tuple[float, np.ndarray]]:

@@ -63,3 +63,23 @@ def test_bad_cameras_are_refused_naming_the_field(change, message):
 def test_missing_fields_named():
     with pytest.raises(InputError, match="seq/camera.json: missing field"):
         Camera.from_dict({"K": np.eye(3).tolist()}, "seq/camera.json")
+
+
+# ----------------------------------------------------------------- property-based
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+_number = st.integers(-3, 3) | st.floats(allow_nan=True, allow_infinity=True, width=32)
+_matrix = st.lists(st.lists(_number, min_size=2, max_size=5), min_size=2, max_size=5)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.fixed_dictionaries({}, optional={"K": _matrix | _number, "width": _number | st.text(max_size=3),
+                                           "height": _number, "ego_from_cam": _matrix, "distortion": _matrix}))
+def test_camera_reader_never_fails_other_than_with_a_clear_error(obj):
+    try:
+        cam = Camera.from_dict(obj, "camera.json")
+    except InputError as e:
+        assert str(e).startswith("camera.json") and "\n" not in str(e)
+        return
+    assert np.isfinite(cam.K).all() and abs(np.linalg.det(cam.K)) > 0 and cam.width > 0

@@ -41,9 +41,11 @@ def test_truncated_or_tampered_checkpoints_are_refused(saved):
     with pytest.raises(InputError, match="checksum mismatch"):
         load_model(path)
     # A pickle that would run code, put where the weights go (and its hash recorded): never unpickled.
+    marker = tmp_path / "pickled-code-ran"
+
     class Boom:
         def __reduce__(self):
-            return (exec, ("raise SystemExit('pickled code ran')",))
+            return (exec, (f"open({str(marker)!r}, 'w').write('ran')",))
 
     evil = pickle.dumps(Boom())
     weights.write_bytes(evil)
@@ -54,6 +56,12 @@ def test_truncated_or_tampered_checkpoints_are_refused(saved):
     path.write_text(json.dumps(meta))
     with pytest.raises(InputError, match="unreadable safetensors"):
         load_model(path)
+    assert not marker.exists()
+    # The same pickle as a torch.save file handed over in place of a checkpoint: refused by its name.
+    (tmp_path / "model.pt").write_bytes(evil)
+    with pytest.raises(InputError, match="model.pt: not a lanegraph checkpoint.*never unpickled"):
+        load_model(tmp_path / "model.pt")
+    assert not marker.exists()
     path.write_text("{}")
     with pytest.raises(InputError, match="not a lanegraph checkpoint"):
         load_model(path)

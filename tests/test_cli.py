@@ -45,6 +45,25 @@ def test_demo_runs_a_checkpoint_on_a_fresh_clip(tiny_checkpoint, tmp_path):
     assert res.returncode == 2 and "checkpoint not found" in res.stderr and "Traceback" not in res.stderr
 
 
+def test_demo_video_streams_an_mp4_drive_and_writes_its_overlay(tiny_resample_checkpoint, tmp_path):
+    import cv2
+
+    res = _run("demo", "--video", "--checkpoint", str(tiny_resample_checkpoint), "--out", str(tmp_path), "--duration",
+               "2", "--quiet")
+    assert res.returncode == 0, res.stderr
+    frames = 25  # 2 s at 12 Hz, both ends
+    cap = cv2.VideoCapture(str(tmp_path / "input" / "drive.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == frames and cap.get(cv2.CAP_PROP_FPS) == 12.0
+    cap = cv2.VideoCapture(str(tmp_path / "overlay.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == frames  # causal: a graph for every frame
+    from lanegraph.lane_graph_files import read_lane_graphs
+
+    assert len(read_lane_graphs(tmp_path / "predictions.jsonl")) == frames
+    still = cv2.imread(str(tmp_path / "overlay.png"))
+    assert still.shape[1] > still.shape[0] > 100 and still.std() > 10  # camera view beside the BEV panel
+    assert not list(tmp_path.rglob(".*partial*"))
+
+
 def test_synth_argument_errors_are_one_line(capsys):
     assert main(["synth", "--out", "x", "--scenes", "0"]) == 2
     assert capsys.readouterr().err.strip() == "lanegraph synth: error: --scenes: expected at least 1, got 0"

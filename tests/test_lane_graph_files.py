@@ -38,7 +38,7 @@ def test_writes_leave_no_temporary_files(tmp_path):
     "content, message",
     [
         ('{"lanes": []}\n{"lanes": [', r"g.jsonl:2: malformed JSON"),
-        ('{"lanes": [{"control_points": [[NaN, 1], [0, 2], [0, 3]]}]}', r"g.jsonl:1: malformed JSON \(NaN"),
+        ('{"lanes": [{"control_points": [[NaN, 1], [0, 2], [0, 3]]}]}', r"g.jsonl:1: lanes\[0\].control_points\[0\]\[0\]: NaN is not a number JSON allows"),
         ('{"lanes": [{"control_points": [[0, 1], [0, 2], [0, 3]]}], "edges": [[0, 5]]}', r"g.jsonl:1: edges\[0\]"),
         ("[1, 2]", r"g.jsonl:1: expected a JSON object"),
     ],

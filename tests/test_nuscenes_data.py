@@ -145,3 +145,19 @@ def test_prepare_writes_a_dataset_and_a_missing_table_is_named(tiny_root, tmp_pa
         (tiny_root / "ego_pose.bak").rename(tiny_root / VERSION / "ego_pose.json")
     with pytest.raises(InputError, match="nuScenes folder not found"):
         check_nuscenes_root(tmp_path / "nope", VERSION)
+
+
+def test_prepare_interrupted_and_rerun_keeps_the_finished_scenes(tiny_root, tmp_path):
+    split = tmp_path / "split.json"
+    split.write_text(json.dumps({"train": [], "val": ["scene-0001"]}))
+    out = tmp_path / "out"
+    prepare_nuscenes(tiny_root, out, VERSION, split, progress=False)
+    finished = {p: p.stat().st_mtime_ns for p in (out / "scene-0001").rglob("*") if p.is_file()}
+    # What a kill leaves: the index not yet written and a half-written scene in its temporary folder.
+    (out / "dataset.json").unlink()
+    (out / ".scene-0002.partial" / "images").mkdir(parents=True)
+    (out / ".scene-0002.partial" / "images" / "000000.jpg").write_bytes(b"half")
+    counts = prepare_nuscenes(tiny_root, out, VERSION, split, progress=False)
+    assert counts["val"]["sequences"] == 1 and (out / "dataset.json").exists()
+    assert {p: p.stat().st_mtime_ns for p in (out / "scene-0001").rglob("*") if p.is_file()} == finished
+    assert open_split(out, "val")[0].image(0).shape == (900, 1600, 3)

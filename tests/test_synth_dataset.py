@@ -69,6 +69,30 @@ def test_rerun_resumes_without_redoing_finished_sequences(dataset, capsys):
     assert before == after
 
 
+def test_synth_killed_midway_and_rerun_finishes_without_redoing_finished_sequences(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "D"
+    argv = [sys.executable, "-m", "lanegraph", "synth", "--out", str(out), "--scenes", "3", "--duration", "8",
+            "--width", "160", "--height", "96", "--quiet"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not (out / "synth000000").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)  # while the second sequence is being written
+    proc.wait()
+    assert (out / "synth000000").exists() and not (out / "dataset.json").exists()
+    done = sorted(p.name for p in out.iterdir() if p.name.startswith("synth"))
+    before = {p: p.stat().st_mtime_ns for name in done for p in (out / name).rglob("*") if p.is_file()}
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert f"{len(done)} of 3 sequences already written" in res.stderr
+    assert {p: p.stat().st_mtime_ns for name in done for p in (out / name).rglob("*") if p.is_file()} == before
+    assert sum(len(open_split(out, s)) for s in read_dataset_index(out).splits) == 3
+    assert not [p for p in out.iterdir() if p.name.endswith(".partial")]
+
+
 def test_split_names():
     assert split_names(["a"], 0.25) == {"train": ["a"], "val": []}
     assert split_names(list("abcd"), 0.25) == {"train": list("abc"), "val": ["d"]}

@@ -12,14 +12,18 @@ def data(tiny_dataset):
     return tiny_dataset
 
 
-def _cfg(data, steps=6):
-    return load_config(None, [
+def _overrides(data, steps=6, checkpoint_every=3):
+    return [
         f"data.train={data}", f"data.val={data}", "data.val_limit=1", "model.image_width=160", "model.image_height=96",
         "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=2",
         "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
         "model.dropout=0.1", f"optim.steps={steps}", "optim.batch_size=2", "optim.centerline_loss_weight=1.0",
-        "checkpoint_every=3", "val_every=100",
-        "log_every=1"])
+        f"checkpoint_every={checkpoint_every}", "val_every=100",
+        "log_every=1"]
+
+
+def _cfg(data, steps=6, checkpoint_every=3):
+    return load_config(None, _overrides(data, steps, checkpoint_every))
 
 
 def _losses(out):
@@ -42,6 +46,72 @@ def test_a_stopped_and_resumed_run_continues_the_same_loss_curve(data, tmp_path)
     assert (tmp_path / "b" / "best.json").exists() and (tmp_path / "b" / "last.safetensors").exists()
     log = [json.loads(l) for l in (tmp_path / "b" / "log.jsonl").read_text().splitlines()]
     assert any("val" in r for r in log)
+
+
+def _logged_steps(out) -> list[int]:
+    if not (out / "log.jsonl").exists():
+        return []
+    steps = []
+    for line in (out / "log.jsonl").read_text().splitlines():
+        try:
+            steps.append(json.loads(line)["step"])
+        except (ValueError, KeyError):
+            pass  # the half line a kill leaves
+    return steps
+
+
+def test_training_killed_with_sigkill_at_random_moments_resumes_to_the_uninterrupted_run(data, tmp_path):
+    """3 trials: the run is killed (SIGKILL) at a random moment after a random step, every checkpoint
+    left behind is read back whole, at most the steps since it are lost, and the run resumed after
+    the last kill ends with the weights of a run never interrupted."""
+    import os
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from lanegraph.checkpoint import read_checkpoint
+
+    steps, every = 12, 2
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}  # both runs with the same threads: the same float sums
+    argv = [sys.executable, "-m", "lanegraph", "train", "--quiet", *_overrides(data, steps, every), "--out"]
+    res = subprocess.run(argv + [str(tmp_path / "straight")], env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = tmp_path / "killed"
+    argv.append(str(out))
+    rng = random.Random(2026)
+    kills = []
+    for trial in range(3):
+        proc = subprocess.Popen(argv + (["--resume"] if trial else []), env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE)
+        start = max(_logged_steps(out), default=0)
+        target = start + rng.randint(1, 3)  # kill after a random step of this leg ...
+        deadline = time.time() + 240
+        while max(_logged_steps(out), default=0) < target and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.4))  # ... at a random moment of what follows it (checkpoint writes included)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        logged = max(_logged_steps(out))
+        saved = 0  # killed before the first checkpoint: the run starts again
+        if (out / "last.json").exists():
+            meta, tensors = read_checkpoint(out / "last.json")  # whole: its checksum verifies
+            saved = meta["metadata"]["step"]
+            assert tensors
+        kills.append((logged, saved))
+        assert logged - saved <= every
+    print(f"SIGKILL trials (last logged step, checkpoint step): {kills}")
+    assert len({k for k, _ in kills}) == 3  # three different moments
+    res = subprocess.run(argv + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    resumed_meta, resumed = read_checkpoint(out / "last.json")
+    _, uninterrupted = read_checkpoint(tmp_path / "straight" / "last.json")
+    assert resumed_meta["metadata"]["step"] == steps and resumed.keys() == uninterrupted.keys()
+    for k, v in uninterrupted.items():
+        torch.testing.assert_close(resumed[k], v, msg=k, rtol=1e-5, atol=1e-6)
+    assert _losses(out) == pytest.approx(_losses(tmp_path / "straight"), rel=1e-5, abs=1e-6)
 
 
 def test_resume_with_a_different_config_is_refused(data, tmp_path):

@@ -90,3 +90,27 @@ def test_predict_video_writes_a_graph_per_frame_and_an_overlay(drive, tiny_resam
                           "--out", str(tmp_path / "out2"), "--quiet"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 2 and "no pose near t =" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "out2" / "overlay.mp4").exists() and not list((tmp_path / "out2").glob(".*partial*"))
+
+
+# ----------------------------------------------------------------- property-based
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+_entry = st.floats(-2, 2) | st.sampled_from([0.0, 1.0, float("nan"), float("inf")]) | st.text(max_size=2) | st.none()
+_line = st.fixed_dictionaries({}, optional={
+    "timestamp_s": _entry,
+    "world_from_ego": st.lists(st.lists(_entry, min_size=4, max_size=4), min_size=3, max_size=4),
+    "translation": st.lists(_entry, max_size=4), "rotation": st.lists(_entry, max_size=5)})
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(_line | st.just("garbage{"), min_size=1, max_size=4))
+def test_pose_reader_never_fails_other_than_with_a_clear_error(tmp_path_factory, lines):
+    path = tmp_path_factory.mktemp("poses") / "poses.jsonl"
+    path.write_text("\n".join(l if isinstance(l, str) else json.dumps(l) for l in lines) + "\n")
+    try:
+        track = read_poses(path)
+    except InputError as e:
+        assert str(e).startswith(str(path)) and "\n" not in str(e)
+        return
+    assert np.all(np.diff(track.timestamps_s) > 0)
