@@ -145,6 +145,10 @@ def _cmd_predict(args: argparse.Namespace) -> int:
                             args.every, args.max_pictures, args.split, progress=not args.quiet)
     print(f"lanegraph predict: {result['samples']} lane graphs in {result['predictions']}, {result['pictures']} "
           f"pictures in {args.out}/pictures", file=sys.stderr)
+    if result["samples_with_missing_frames"]:
+        print(f"lanegraph predict: {result['samples_with_missing_frames']} of {result['samples']} ran on fewer frames "
+              f"than asked (past {result['frames']['past']}, future {result['frames']['future']}, "
+              f"{result['frames']['spacing_s']} s apart): those frames are not in the recording", file=sys.stderr)
     if args.json:
         print(json.dumps(result))
     elif "metrics" in result:

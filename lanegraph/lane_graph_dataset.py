@@ -202,7 +202,8 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         # Said once the frames have loaded (a bad image is then the only line a failing run prints).
         if missing and not self._warned_missing:
             print(f"lanegraph: {seq.name}: {missing} requested frame(s) around frame {seq.frames[ref_pos].index} are "
-                  "outside the sequence; using the frames available (reported once)", file=sys.stderr)
+                  "not in the sequence (before its start, after its end or in a gap); using the frames available "
+                  "(reported once)", file=sys.stderr)
             self._warned_missing = True
         graph = seq.label(ref_pos)
         labelled = graph is not None

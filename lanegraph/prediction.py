@@ -185,9 +185,10 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     pictures.mkdir(parents=True, exist_ok=True)
     preds, truths = [], []
     step = max(1, int(np.ceil(len(ds) / max_pictures))) if max_pictures > 0 else 0
-    written = 0
+    written, short = 0, 0
     for i in tqdm(range(len(ds)), desc="predict", disable=not progress, file=sys.stderr):
         raw = ds[i]
+        short += raw["missing"] > 0  # the model runs on the frames it has
         s = collate_samples([raw])
         graph = predict_sample(model, s) if method == "model" else predict_postmerge(model, s)
         preds.append(graph)
@@ -205,7 +206,7 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     write_lane_graphs(out / "predictions.jsonl", preds)
     result = {"samples": len(preds), "pictures": written, "predictions": str(out / "predictions.jsonl"),
               "frames": {"past": sampling.past, "future": sampling.future, "spacing_s": sampling.spacing_s},
-              "method": method}
+              "method": method, "samples_with_missing_frames": short}
     if truths:
         result["metrics"] = score_graphs([t for t, _ in truths], [p for _, p in truths])
     return result

@@ -121,6 +121,22 @@ def _image(root: Path, k: int = 2) -> Path:
     return sorted((root / "drive" / "images").iterdir())[k]
 
 
+def _own_dataset(root: Path) -> Path:
+    """The case's own copy of the dataset (the valid inputs hold a link to the shared one)."""
+    link = root / "dataset"
+    if link.is_symlink():
+        target = link.resolve()
+        link.unlink()
+        shutil.copytree(target, link)
+    return link
+
+
+def _val(root: Path) -> str:
+    return read_dataset_index(root / "dataset").splits["val"][0]
+
+
+SYNTH = ["synth", "--out", "{out}", "--scenes", "1", "--duration", "1", "--width", "160", "--height", "96", "--quiet",
+         "--map"]
 PREDICT = ["predict", "--checkpoint", "{ck}/warp.json", "--input", "{in}/drive", "--out", "{out}", "--quiet"]
 VIDEO = ["predict", "--checkpoint", "{ck}/resample.json", "--video", "{in}/video/drive.mp4", "--poses",
          "{in}/video/poses.csv", "--camera", "{in}/video/camera.json", "--out", "{out}", "--spacing", "1.0", "--quiet"]
@@ -165,6 +181,22 @@ CASES = [
      ["config.yaml", "optim_typo"]),
     ("train-malformed-yaml", TRAIN, lambda r: (r / "config.yaml").write_text("data: [unclosed\n"), ["config.yaml"]),
     ("train-missing-config", TRAIN, lambda r: (r / "config.yaml").unlink(), ["config.yaml"]),
+    ("score-pred-not-in-gt", SCORE, lambda r: _edit_json_lines(r / "graphs/pred.jsonl", 2, _set("sample_id", "other/9")),
+     ["pred.jsonl", "other/9"]),
+    ("eval-non-rigid-pose-in-dataset", EVAL, lambda r: _edit_json_lines(_own_dataset(r) / _val(r) / "frames.jsonl", 3, _scale),
+     ["frames.jsonl:4", "world_from_ego"]),
+    ("eval-non-monotonic-dataset", EVAL,
+     lambda r: _edit_json_lines(_own_dataset(r) / _val(r) / "frames.jsonl", 3, _set("timestamp_s", 0.0)),
+     ["frames.jsonl:4", "timestamp_s"]),
+    ("synth-missing-map", SYNTH + ["{in}/town.json"], lambda r: None, ["town.json"]),
+    ("synth-malformed-map", SYNTH + ["{in}/town.json"], lambda r: (r / "town.json").write_text('{"lane_segments": {'),
+     ["town.json"]),
+    ("synth-truncated-osm", SYNTH + ["{in}/town.osm"], lambda r: (r / "town.osm").write_text("<osm><node id='1' lat="),
+     ["town.osm"]),
+    ("prepare-av2-missing-root", ["prepare", "av2", "--root", "{in}/no-av2", "--out", "{out}", "--quiet"], lambda r: None,
+     ["no-av2"]),
+    ("prepare-nuscenes-missing-root", ["prepare", "nuscenes", "--root", "{in}/no-nuscenes", "--out", "{out}", "--quiet"],
+     lambda r: None, ["no-nuscenes"]),
 ]
 
 

@@ -21,7 +21,7 @@ def test_fixed_sampling_shapes_and_missing_frames(capsys):
     first = ds[0]  # t = 0: no past frame exists
     assert first["images"].shape == (2, 3, 96, 160) and first["images"].dtype == torch.uint8
     assert first["missing"] == 1 and first["ref"] == 0
-    assert "outside the sequence" in capsys.readouterr().err
+    assert "not in the sequence" in capsys.readouterr().err
     mid = ds[6]  # t = 3 s: frames at 1, 3, 5 s
     assert mid["images"].shape[0] == 3 and mid["ref"] == 1 and mid["missing"] == 0
     torch.testing.assert_close(mid["offsets_s"], torch.tensor([-2.0, 0.0, 2.0]))

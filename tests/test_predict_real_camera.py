@@ -51,6 +51,6 @@ def test_predict_runs_on_a_real_nuscenes_keyframe(tiny_checkpoint, tmp_path):
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["samples"] == 1 and out["pictures"] == 1 and "metrics" not in out
-    assert "outside the sequence" in res.stderr  # one frame only: the past/future frames are reported missing
+    assert "not in the sequence" in res.stderr  # one frame only: the past/future frames are reported missing
     picture = cv2.imread(str(next((tmp_path / "out" / "pictures").glob("*.png"))))
     assert picture.shape[1] > picture.shape[0] > 300

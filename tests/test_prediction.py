@@ -98,3 +98,27 @@ def test_prediction_picture_shows_lanes_in_both_panels():
     assert (np.abs(left.astype(int) - 128).sum(-1) > 60).mean() > 0.005  # coloured lanes drawn on the camera view
     empty = prediction_picture(gray, cam, graph.subgraph(np.zeros(len(graph), bool)))
     assert np.abs(empty[:, : left.shape[1]].astype(int) - 128).max() <= 2  # nothing drawn when nothing is predicted
+
+
+def test_a_gap_in_the_recording_runs_on_the_frames_it_has_and_says_so(tiny_checkpoint, tiny_dataset, tmp_path, capsys):
+    seq = _sequence(tiny_dataset)
+    folder = tmp_path / "drive"
+    shutil.copytree(seq.folder / "images", folder / "images")
+    shutil.copy(seq.folder / "camera.json", folder / "camera.json")
+    gap = [p for p, f in enumerate(seq.frames) if abs(f.timestamp_s - 1.0) < 1e-6]  # the frame at t = 1 s
+    with open(folder / "poses.jsonl", "w") as f:
+        for pos, (frame, line) in enumerate(zip(seq.frames, (seq.folder / "frames.jsonl").read_text().splitlines())):
+            if pos not in gap:
+                f.write(json.dumps({"image": json.loads(line)["image"], "timestamp_s": frame.timestamp_s,
+                                    "world_from_ego": frame.world_from_ego.tolist()}) + "\n")
+    from lanegraph.cli import main
+
+    # Every frame (12 Hz, 0..3 s, t = 1 s removed: 36) with 1 past and 1 future frame 1 s apart: the 12 before
+    # t = 1 s have no past, the 12 after t = 2 s no future, and t = 2 s has its past in the gap: 25 run short.
+    assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(folder), "--out", str(tmp_path / "out"),
+                 "--past", "1", "--future", "1", "--spacing", "1.0", "--max-pictures", "1", "--json", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert result["samples"] == 36 and result["samples_with_missing_frames"] == 25
+    assert "in a gap" in captured.err and "25 of 36 ran on fewer frames than asked" in captured.err
+    assert len(read_lane_graphs(tmp_path / "out" / "predictions.jsonl")) == 36
