@@ -67,6 +67,7 @@ class OptimConfig:
     backbone_lr_scale: float = 1.0  # the image backbone learns at lr × this (pretrained weights: < 1)
     aux_loss: bool = True  # supervise every decoder layer
     centerline_loss_weight: float = 0.0  # > 0: auxiliary BEV centerline loss (Ours only)
+    init_from: str | None = None  # start from this checkpoint's model weights (a second stage); optimizer and schedule start afresh
     amp: bool = True  # mixed precision where native: bfloat16 on GPUs and AVX512-BF16/AMX CPUs (trainer.mixed_precision_dtype)
     loss_weights: dict[str, float] = field(default_factory=lambda: {
         "class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0, "end_to_start": 1.0})

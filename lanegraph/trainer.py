@@ -116,6 +116,8 @@ class Trainer:
         if not len(self.train_set):
             raise InputError(f"data.train: {d.train} has no labelled frames")
         self.model = build_model(cfg.model).to(self.device)
+        if cfg.optim.init_from:
+            self._init_from(cfg.optim.init_from)
         self.net: torch.nn.Module = self.model  # what the training step calls (the DDP wrapper when distributed)
         if self.world > 1:
             from torch.nn.parallel import DistributedDataParallel
@@ -252,6 +254,16 @@ class Trainer:
         self.best = float(meta["metadata"]["best_M-F"])
         self._truncate_log()
         return True
+
+    def _init_from(self, path: str) -> None:
+        """Model weights of another checkpoint of the same architecture (``optim.init_from``)."""
+        _, tensors = read_checkpoint(path)
+        state = {k[6:]: v for k, v in tensors.items() if k.startswith("model/")}
+        try:
+            self.model.load_state_dict(state)
+        except RuntimeError as e:
+            raise InputError(f"optim.init_from: {path}: weights do not fit the configured model "
+                             f"({str(e).splitlines()[0][:160]})") from None
 
     def _truncate_log(self) -> None:
         """Drop log lines of steps after the resumed checkpoint (a killed run logged them; they are redone)."""

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from lanegraph.config import load_config
+from lanegraph.errors import InputError
 from lanegraph.trainer import Trainer
 
 
@@ -112,6 +113,19 @@ def test_training_killed_with_sigkill_at_random_moments_resumes_to_the_uninterru
     for k, v in uninterrupted.items():
         torch.testing.assert_close(resumed[k], v, msg=k, rtol=1e-5, atol=1e-6)
     assert _losses(out) == pytest.approx(_losses(tmp_path / "straight"), rel=1e-5, abs=1e-6)
+
+
+def test_a_second_stage_starts_from_the_first_stages_weights_with_a_fresh_optimizer(data, tmp_path):
+    first = Trainer(_cfg(data, steps=2), tmp_path / "stage1")
+    first.run(progress=False)
+    second = Trainer(load_config(None, _overrides(data, steps=2) + [f"optim.init_from={tmp_path / 'stage1' / 'last.json'}"]),
+                     tmp_path / "stage2")
+    assert second.step == 0 and not second.opt.state  # a fresh optimizer and schedule
+    for k, v in first.model.state_dict().items():
+        torch.testing.assert_close(second.model.state_dict()[k], v, msg=k)
+    wider = _overrides(data, steps=2) + ["model.d_model=64", f"optim.init_from={tmp_path / 'stage1' / 'last.json'}"]
+    with pytest.raises(InputError, match="optim.init_from: .*weights do not fit"):
+        Trainer(load_config(None, wider), tmp_path / "stage2b")
 
 
 def test_resume_with_a_different_config_is_refused(data, tmp_path):
