@@ -6,7 +6,9 @@ the unit vector from its first to its last control point. For every reference la
 lane j of another frame whose direction agrees (dot product above ``dir_thresh``), both sampled at
 100 points: if more than half of i's points have a point of j within ``dist_thresh`` metres, j
 continues i — when j lies nearer i's end than i's start, i becomes [i's start, j's middle, j's end],
-otherwise [j's start, j's middle, i's end]. The reference frame's edges are kept.
+otherwise [j's start, j's middle, i's end]. The reference frame's edges are kept. A lane so extended
+is then clipped to the reference's target area (the longest stretch of it inside, refitted): a
+piece seen from a frame 20 m ahead reaches 20 m past the area, where no ground truth can be.
 
 The paper gives no values for the thresholds. The defaults here are provisional (an existence of
 0.3 as in the metrics, directions within about 37°, 1.5 m — about a third of a lane width) until
@@ -17,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lanegraph.bezier import evaluate_bezier
+from lanegraph.bev_grid import TARGET_GRID, BEVGrid
+from lanegraph.bezier import evaluate_bezier, fit_bezier
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.transforms import transform_points
 
@@ -41,12 +44,13 @@ def _direction(cp: np.ndarray) -> np.ndarray:
 
 def postmerge(
     graphs: list[LaneGraph], ref_ground_from_ground: list[np.ndarray], ref_index: int, prob_thresh: float = 0.3,
-    dir_thresh: float = 0.8, dist_thresh_m: float = 1.5,
+    dir_thresh: float = 0.8, dist_thresh_m: float = 1.5, area: BEVGrid | None = TARGET_GRID,
 ) -> LaneGraph:
     """Merge per-frame graphs (each in its own cam-ground frame) into the reference frame ``ref_index``.
 
     ``ref_ground_from_ground[k]`` (4, 4) maps frame k's cam-ground frame into the reference one
-    (identity for the reference itself). Returns the reference's lanes extended by the others'.
+    (identity for the reference itself). Returns the reference's lanes extended by the others',
+    extended lanes clipped to ``area`` (None: not clipped).
     """
     if not 0 <= ref_index < len(graphs) or len(ref_ground_from_ground) != len(graphs):
         raise ValueError("postmerge: need one transform per graph and a reference index among them")
@@ -57,6 +61,7 @@ def postmerge(
     others = np.concatenate([m.control_points[m.scores >= prob_thresh] for k, m in enumerate(moved) if k != ref_index]
                             or [np.zeros((0, 3, 2))])
     cps = ref.control_points.copy()
+    extended = np.zeros(len(cps), dtype=bool)
     if len(others):
         other_pts = evaluate_bezier(others, 100)  # (J, 100, 2)
         other_dir = _direction(others)
@@ -73,4 +78,24 @@ def postmerge(
                     cps[i] = [cps[i, 0], others[j, 1], others[j, 2]]
                 else:
                     cps[i] = [others[j, 0], others[j, 1], cps[i, 2]]
+                extended[i] = True
+    if area is not None:
+        for i in np.flatnonzero(extended):
+            cps[i] = clip_lane_to_area(cps[i], area, fallback=ref.control_points[i])
     return LaneGraph(cps, ref.scores, ref.edges, ref.edge_scores, ref.sample_id)
+
+
+def clip_lane_to_area(cp: np.ndarray, area: BEVGrid, fallback: np.ndarray, samples: int = 100) -> np.ndarray:
+    """A Bezier lane (3, 2) cut to the longest stretch of it inside ``area`` and refitted
+    (``fallback`` when less than a tenth of it is inside)."""
+    pts = evaluate_bezier(cp, samples)
+    inside = area.contains(pts)
+    if inside.all():
+        return cp
+    # Longest run of consecutive inside samples.
+    edges = np.diff(np.concatenate([[0], inside.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    if not len(starts) or (ends - starts).max() < samples // 10:
+        return fallback
+    k = int(np.argmax(ends - starts))
+    return fit_bezier(pts[starts[k]:ends[k]], 3, pin_endpoints=True)

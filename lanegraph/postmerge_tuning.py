@@ -20,7 +20,7 @@ from lanegraph.lane_graph import LaneGraph
 from lanegraph.postmerge import postmerge
 from lanegraph.stsu_metrics import score_graphs
 
-DEFAULT_GRID = {"prob": (0.3, 0.5), "direction": (0.7, 0.8, 0.9), "distance_m": (0.75, 1.5, 2.5)}
+DEFAULT_GRID = {"prob": (0.3, 0.5, 0.7), "direction": (0.8, 0.9, 0.95), "distance_m": (0.25, 0.5, 0.75, 1.5)}
 
 
 @torch.no_grad()

@@ -42,6 +42,18 @@ def test_a_piece_behind_extends_the_start():
     np.testing.assert_allclose(merged.control_points[0, -1], [0.0, 40.0])
 
 
+def test_an_extension_beyond_the_target_area_is_clipped_at_its_edge():
+    ref = LaneGraph(np.array([[[1.75, 3.0], [1.75, 21.5], [1.75, 40.0]]]), np.array([0.9]))
+    ahead = LaneGraph(np.array([[[1.75, -5.0], [1.75, 20.0], [1.75, 45.0]]]), np.array([0.9]))  # 20 m ahead: z = 15..65
+    ref_from_ahead = make_rigid(np.eye(3), np.array([0.0, 0.0, 20.0]))
+    merged = postmerge([ref, ahead], [np.eye(4), ref_from_ahead], ref_index=0)
+    pts = merged.sample_points(50)[0]
+    assert pts[:, 1].max() <= 50.0 and pts[:, 1].max() > 49.0 and abs(pts[0, 1] - 3.0) < 1e-6
+    np.testing.assert_allclose(pts[:, 0], 1.75, atol=1e-9)
+    unclipped = postmerge([ref, ahead], [np.eye(4), ref_from_ahead], ref_index=0, area=None)
+    np.testing.assert_allclose(unclipped.control_points[0, -1], [1.75, 65.0])
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError):
         postmerge([LaneGraph.empty()], [], 0)
