@@ -1,4 +1,5 @@
-# Ours on the synthetic benchmark, sized for CPU training (the shipped checkpoints/synthetic model).
+# Ours on the synthetic benchmark, sized for CPU training: the first stage of the shipped
+# checkpoints/synthetic model (second stage: configs/synthetic-finetune.yaml) and Ours in `lanegraph bench paper`.
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours

@@ -96,7 +96,7 @@ def bench_score(samples: int = 1000, lanes: int = 10) -> dict:
     return {"samples_per_s": samples / elapsed, "samples": samples, "lanes_per_sample": lanes, "M-F": result["M-F"]}
 
 
-def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 5), repeats: int = 5,
+def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 5), repeats: int = 15,
                 image_size: tuple[int, int] = (800, 448), device: str = "cpu", streaming_frames: tuple[int, ...] = (1, 3, 5, 8)) -> dict:
     """Milliseconds per output (one lane graph) of a checkpoint's model, measured in one run.
 
@@ -160,21 +160,22 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
     if getattr(model, "alignment", None) == "resample":
         from lanegraph.streaming import StreamingPredictor
 
-        ms["streaming"] = {}
         max_diff = 0.0
-        for t in streaming_frames:
-            stream = StreamingPredictor(model, camera, past=t - 1, future=0, spacing_s=1.0 / rate)
-            times = []
-            for k in range(n):
+        # All windows stream the same frames side by side, each frame pushed into every one in turn,
+        # so that a slow moment of the machine falls on all of them alike (the ratios stay fair).
+        streams = {t: StreamingPredictor(model, camera, past=t - 1, future=0, spacing_s=1.0 / rate) for t in streaming_frames}
+        times: dict[int, list[float]] = {t: [] for t in streaming_frames}
+        for k in range(n):
+            for t, stream in streams.items():
                 sync()
                 t0 = time.perf_counter()
                 graph = stream.push(images[k], k / rate, poses[k])
                 sync()
                 if k >= t:  # the window is full (one more frame as warm-up)
-                    times.append(time.perf_counter() - t0)
+                    times[t].append(time.perf_counter() - t0)
                 if t == 3 and k in (t, n - 1) and graph is not None:
                     max_diff = max(max_diff, float(np.abs(graph.control_points - recompute(t, k).control_points).max()))
-            ms["streaming"][str(t)] = round(1000 * float(np.median(times)), 1)
+        ms["streaming"] = {str(t): round(1000 * float(np.median(v)), 1) for t, v in times.items()}
         result["max_abs_diff"] = max_diff
         result["streaming_3_over_1"] = round(ms["streaming"]["3"] / ms["streaming"]["1"], 3) if "3" in ms["streaming"] else None
         onnx_ms = _onnxruntime_ms(checkpoint or SHIPPED_CHECKPOINT, frames, repeats)

@@ -423,7 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--data", help="postmerge: validation data (default: synthetic:val)")
     bench.add_argument("--smoke", action="store_true", help="paper: the whole pipeline on tiny settings (minutes)")
     bench.add_argument("--out", help="paper: run folder (default: runs/paper, or runs/paper-smoke)")
-    bench.add_argument("--repeats", type=int, default=5, help="model: timed runs per T (default: %(default)s)")
+    bench.add_argument("--repeats", type=int, default=15, help="model: timed runs per T (default: %(default)s)")
     bench.set_defaults(func=_cmd_bench)
 
     ex = sub.add_parser("export", help="export a checkpoint to ONNX (per-frame encoder + aggregation for T frames)",

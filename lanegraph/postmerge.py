@@ -10,9 +10,10 @@ otherwise [j's start, j's middle, i's end]. The reference frame's edges are kept
 is then clipped to the reference's target area (the longest stretch of it inside, refitted): a
 piece seen from a frame 20 m ahead reaches 20 m past the area, where no ground truth can be.
 
-The paper gives no values for the thresholds. The defaults here are provisional (an existence of
-0.3 as in the metrics, directions within about 37°, 1.5 m — about a third of a lane width) until
-they are chosen on synthetic validation predictions of the single-frame model.
+The paper gives no values for the thresholds. The defaults — an existence of 0.3 as in the
+metrics, directions within 18° (cos 0.95), 1.5 m — were chosen on synthetic validation predictions
+of a single-frame model by ``lanegraph bench postmerge`` (:func:`lanegraph.postmerge_tuning.choose_thresholds`;
+the table and the reasons are in docs/postmerge.md).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ def _direction(cp: np.ndarray) -> np.ndarray:
 
 def postmerge(
     graphs: list[LaneGraph], ref_ground_from_ground: list[np.ndarray], ref_index: int, prob_thresh: float = 0.3,
-    dir_thresh: float = 0.8, dist_thresh_m: float = 1.5, area: BEVGrid | None = TARGET_GRID,
+    dir_thresh: float = 0.95, dist_thresh_m: float = 1.5, area: BEVGrid | None = TARGET_GRID,
 ) -> LaneGraph:
     """Merge per-frame graphs (each in its own cam-ground frame) into the reference frame ``ref_index``.
 

@@ -2,8 +2,7 @@
 
 Every frame a sample uses is predicted once, alone (its own cam-ground BEV), and cached; then each
 threshold combination merges the cached graphs of every sample and is scored with STSU's metrics.
-The combination with the best M-F (ties: C-F) is the choice. Run on a validation split — never on
-test. ``lanegraph bench postmerge`` prints the table and can write it as Markdown.
+The choice is made by :func:`choose_thresholds`. Run on a validation split — never on test. ``lanegraph bench postmerge`` prints the table and can write it as Markdown.
 """
 
 from __future__ import annotations
@@ -76,10 +75,23 @@ def tune_postmerge(checkpoint: str, data: str = "synthetic:val", limit: int | No
         m = score_graphs(truths, merged)
         rows.append({"prob": prob, "direction": direction, "distance_m": dist,
                      **{k: m[k] for k in ("M-F", "Detect", "C-F")}})
-    best = max(rows, key=lambda r: (round(r["M-F"], 6), r["C-F"]))
+    best = choose_thresholds(rows)
     return {"rows": rows, "best": best, "single_frame": {k: single[k] for k in ("M-F", "Detect", "C-F")},
             "samples": len(samples), "data": data, "limit": limit,
             "frames": {"past": past, "future": future, "spacing_s": spacing_s}, "checkpoint": str(checkpoint)}
+
+
+def choose_thresholds(rows: list[dict], prob: float = 0.3) -> dict:
+    """The chosen row: existence threshold ``prob`` (the metrics' own, so PostMerge decides the same
+    lanes as the single-frame scores it is compared with), then the direction and distance with the
+    best mean of M-F, Detect and C-F (ties: M-F).
+
+    Why not M-F alone: raising the existence threshold raises M-F by dropping lanes (precision up,
+    Detect and C-F down) without merging anything, and with it fixed M-F alone prefers merging
+    nothing; the mean weighs what merging is for, connectivity, as much as geometry.
+    """
+    pool = [r for r in rows if abs(r["prob"] - prob) < 1e-9] or rows
+    return max(pool, key=lambda r: (round((r["M-F"] + r["Detect"] + r["C-F"]) / 3, 6), r["M-F"]))
 
 
 def tuning_markdown(result: dict, command: str) -> str:

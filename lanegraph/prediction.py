@@ -31,8 +31,10 @@ SHOW_EXIST, SHOW_EDGE = 0.3, 0.4
 
 @dataclass(frozen=True)
 class PostMergeThresholds:
+    """PostMerge's thresholds; the defaults were chosen on synthetic validation data (docs/postmerge.md)."""
+
     prob: float = 0.3
-    direction: float = 0.8
+    direction: float = 0.95
     distance_m: float = 1.5
 
 

@@ -139,6 +139,11 @@ class TemporalBEVModel(nn.Module):
                        ) -> tuple[torch.Tensor, torch.Tensor]:
         """images (N, 3, H, W) at the model's size, K (N, 3, 3), cam_from_own_ground (N, 4, 4) → each frame's
         residual-block BEV map in its own cam-ground frame (N, C, Y, X) and its mask (N, 1, Y, X)."""
+        if not torch.is_grad_enabled() and len(images) > 1:
+            # At inference one frame at a time: convolution kernels are chosen by batch size, and only
+            # so is a recomputed output bit for bit the one a streaming predictor (batch 1) gives.
+            maps = [self.own_frame_maps(images[i:i + 1], K[i:i + 1], cam_from_own_ground[i:i + 1]) for i in range(len(images))]
+            return torch.cat([m[0] for m in maps]), torch.cat([m[1] for m in maps])
         feats = self.encoder(images)
         bev, mask = warp_to_bev(feats, K, self.image_size, cam_from_own_ground, self.fov_grid, self.visibility)
         return self.frame_block(bev) * mask, mask
