@@ -23,6 +23,7 @@ SHIPPED_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "s
 DEMO_SEED = 7_000_000  # far from the benchmark's seeds (train 100000+, val 200000+, test 300000+)
 
 
+@torch.no_grad()  # a context, not a global switch: a caller (or a test in the same process) keeps its gradients
 def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: int = DEMO_SEED, duration_s: float = 12.0,
              progress: bool = True) -> dict:
     """Predict, score and draw a fresh synthetic clip; returns the metrics and what was written."""
@@ -42,7 +43,6 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
     if not checkpoint.exists():
         raise InputError(f"{checkpoint}: checkpoint not found (the shipped one lives in the repository's checkpoints/; "
                          "pass --checkpoint for another)")
-    torch.set_grad_enabled(False)
     model, config, meta = load_model(checkpoint)
     model.eval()
     d = config.data

@@ -241,6 +241,9 @@ def _run_case(tmp_path, inputs, checkpoints, command, breaker, names, capsys, on
     argv = [a.format(ck=ck, out=out, **{"in": work}) for a in command]
     capsys.readouterr()
     code = main(argv)
+    import torch
+
+    assert torch.is_grad_enabled()  # no command leaves global state behind in the process that called it
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert code == 2, err
