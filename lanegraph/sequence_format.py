@@ -193,7 +193,7 @@ class DiskSequence:
     def check_images(self) -> None:
         """Every image present, readable as an image and of the camera's size, from its header alone
         (fast): a run on user data can refuse a bad file before it writes anything."""
-        from PIL import Image, UnidentifiedImageError
+        from PIL import Image, UnidentifiedImageError  # Pillow: installed with torchvision and matplotlib
 
         for name in self._images:
             path = self.folder / name
