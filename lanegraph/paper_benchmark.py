@@ -7,7 +7,8 @@ Stages, each resumable (a finished stage is read back, an interrupted training r
    ``configs/paper-stetr.yaml`` and ``configs/synthetic.yaml``;
 2. evaluate on ``synthetic:test`` (the first ``eval_limit`` sequences) at 2 s spacing: STSU(1),
    PostMerge(3) on STSU's single-frame estimates, STETR(3), Ours(1), Ours(3), and Ours with
-   past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint ablation);
+   past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint ablation, in one pass:
+   :mod:`lanegraph.frame_ablation`);
 3. time every model (ms per output for T = 1, 3, 5; streaming for Ours);
 4. write ``docs/results.md`` (the table of DESIGN §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed) and ``docs/img/ablation.png``.
@@ -84,8 +85,21 @@ def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: fl
 
     model, _, _ = load_model(checkpoint)
     m, _ = evaluate_model(model, seqs, past, future, spacing_s, method)
+    return _metrics(m)
+
+
+def _metrics(m: dict) -> dict:
     return {k: m[k] for k in ("M-F", "Detect", "C-F")} | {"samples": m["samples"], "strict": {
         k: m["strict"][k] for k in ("M-F", "Detect", "C-F")}}
+
+
+def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool) -> dict:
+    from lanegraph.checkpoint import load_model
+    from lanegraph.frame_ablation import evaluate_frame_grid
+
+    model, _, _ = load_model(checkpoint)
+    grid, _ = evaluate_frame_grid(model, seqs, 2, 2, spacing_s, progress)
+    return {w: _metrics(m) for w, m in grid.items()}
 
 
 def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
@@ -104,7 +118,6 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
     plan = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("stsu", 1, 1, "postmerge"),
             "STETR(3)": ("stetr", 1, 1, "model")}
-    plan.update({f"Ours(p{p},f{f})": ("ours", p, f, "model") for p in range(3) for f in range(3)})
     for key, (name, p, f, method) in plan.items():
         if key in evals:
             continue
@@ -112,6 +125,14 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
         t0 = time.time()
         evals[key] = _evaluate(trained[name]["checkpoint"], seqs, p, f, settings.spacing_s, method)
         evals[key]["eval_s"] = round(time.time() - t0, 1)
+        atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
+    if not all(f"Ours(p{p},f{f})" in evals for p in range(3) for f in range(3)):
+        # The ablation in one pass: each frame's BEV map computed once for all nine windows.
+        print("bench paper: evaluating Ours with past 0-2 x future 0-2 frames", file=sys.stderr)
+        t0 = time.time()
+        grid = _evaluate_grid(trained["ours"]["checkpoint"], seqs, settings.spacing_s, progress)
+        for (p, f), e in grid.items():
+            evals[f"Ours(p{p},f{f})"] = e | {"eval_s_all_nine": round(time.time() - t0, 1)}
         atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
     evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
     speed_path = out / "speed.json"
