@@ -86,6 +86,50 @@ def export_model_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, meta
     return meta_path
 
 
+def average_checkpoints(sources: list[str | os.PathLike], dst: str | os.PathLike, metadata: dict | None = None,
+                        weights: list[float] | None = None) -> Path:
+    """The (weighted) mean of the model weights of checkpoints of one model, written like
+    :func:`export_model_checkpoint` (config and metadata of the last source, updated with ``metadata``).
+
+    Meant for checkpoints of one training lineage (e.g. a run and its continuation), whose weights lie
+    in one basin, where the mean of the weights is a model of its own ("model soup" / weight
+    averaging). BatchNorm running statistics are averaged like weights; integer counters are taken
+    from the last source. Sources with other model configs or other tensor names are refused.
+    """
+    from safetensors.torch import save
+
+    if len(sources) < 2:
+        raise InputError("average_checkpoints: expected at least two checkpoints")
+    weights = [1.0 / len(sources)] * len(sources) if weights is None else [float(w) for w in weights]
+    if len(weights) != len(sources) or abs(sum(weights) - 1.0) > 1e-6 or min(weights) < 0:
+        raise InputError(f"average_checkpoints: expected {len(sources)} non-negative weights summing to 1, got {weights}")
+    read = [read_checkpoint(src) for src in sources]
+    meta, _ = read[-1]
+    mean: dict[str, torch.Tensor] = {}
+    for src, (m, tensors) in zip(sources, read):
+        if m["config"]["model"] != meta["config"]["model"]:
+            raise InputError(f"{src}: another model config than {sources[-1]}; only checkpoints of one model average")
+        names = {k for k in tensors if k.startswith("model/")}
+        if names != {k for k in read[-1][1] if k.startswith("model/")}:
+            raise InputError(f"{src}: other tensors than {sources[-1]}")
+    for name in (k for k in read[-1][1] if k.startswith("model/")):
+        last = read[-1][1][name]
+        if not last.is_floating_point():
+            mean[name] = last.contiguous()
+            continue
+        acc = sum(w * t[name].double() for w, (_, t) in zip(weights, read))
+        mean[name] = acc.to(last.dtype).contiguous()
+    blob = save(mean)
+    weights_path, meta_path = _paths(dst)
+    atomic_write_bytes(weights_path, blob)
+    averaged = {"averaged_from": [str(s) for s in sources], "average_weights": weights}
+    out = {"format": FORMAT, "config": meta["config"],
+           "metadata": {**meta.get("metadata", {}), **averaged, **(metadata or {})},
+           "weights": weights_path.name, "sha256": hashlib.sha256(blob).hexdigest()}
+    atomic_write_text(meta_path, json.dumps(out, indent=1) + "\n")
+    return meta_path
+
+
 def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn.Module, TrainConfig, dict]:
     """Rebuild the model from a checkpoint's config and load its weights (strictly)."""
     meta, tensors = read_checkpoint(path)

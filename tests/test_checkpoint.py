@@ -82,3 +82,43 @@ def test_export_keeps_the_model_and_drops_the_optimizer(tiny_checkpoint, tmp_pat
     for (k, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
         assert torch.equal(x, y), k
     assert (tmp_path / "shipped.safetensors").stat().st_size < Path(str(tiny_checkpoint).replace(".json", ".safetensors")).stat().st_size
+
+
+def test_averaging_two_checkpoints_gives_the_mean_of_their_weights(tmp_path):
+    from lanegraph.checkpoint import average_checkpoints
+
+    cfg = load_config(None, SMALL)
+    torch.manual_seed(0)
+    a = build_model(cfg.model)
+    for m in a.modules():  # BatchNorm statistics that differ between the two, as a trained model's do
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.normal_()
+            m.num_batches_tracked.fill_(3)
+    torch.manual_seed(1)
+    b = build_model(cfg.model)
+    save_checkpoint(tmp_path / "a.json", a, cfg, {"step": 1})
+    save_checkpoint(tmp_path / "b.json", b, cfg, {"step": 2}, {"opt/step": torch.tensor(2.0)})
+    out = average_checkpoints([tmp_path / "a.json", tmp_path / "b.json"], tmp_path / "mean.json", {"note": "x"},
+                              weights=[0.25, 0.75])
+    mean, _, meta = load_model(out)
+    assert meta["step"] == 2 and meta["note"] == "x" and meta["average_weights"] == [0.25, 0.75]
+    _, tensors = read_checkpoint(out)
+    assert not any(k.startswith("extra/") for k in tensors)  # no optimizer state
+    sa, sb, sm = a.state_dict(), b.state_dict(), mean.state_dict()
+    differing = 0
+    for name, t in sm.items():
+        if t.is_floating_point():
+            torch.testing.assert_close(t, 0.25 * sa[name] + 0.75 * sb[name], rtol=1e-6, atol=1e-6)
+            differing += not torch.equal(sa[name], sb[name])
+        else:
+            assert torch.equal(t, sb[name])
+    assert differing > 10
+    # Another model, bad weights, one source: one clear error each, nothing written.
+    other = load_config(None, SMALL + ["model.d_model=16"])
+    save_checkpoint(tmp_path / "c.json", build_model(other.model), other)
+    for sources, w, msg in [([tmp_path / "a.json", tmp_path / "c.json"], None, "another model config"),
+                            ([tmp_path / "a.json", tmp_path / "b.json"], [0.5, 0.6], "summing to 1"),
+                            ([tmp_path / "a.json"], None, "at least two")]:
+        with pytest.raises(InputError, match=msg):
+            average_checkpoints(sources, tmp_path / "bad.json", weights=w)
+    assert not (tmp_path / "bad.json").exists() and not (tmp_path / "bad.safetensors").exists()
