@@ -1,5 +1,7 @@
-# Ours on the synthetic benchmark, sized for CPU training: the first stage of the shipped
-# checkpoints/synthetic model (second stage: configs/synthetic-finetune.yaml) and Ours in `lanegraph bench paper`.
+# Third stage of the shipped checkpoints/synthetic model, after configs/synthetic.yaml (into runs/synthetic)
+# and configs/synthetic-finetune.yaml (into runs/synthetic-finetune): 1,000 steps from the second stage's
+# best weights at a lower rate, with the association loss weighted twice as much (the second stage's
+# connectivity, C-F, lagged its lane geometry, M-F), other batches (seed 2).
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours
@@ -30,17 +32,19 @@ data:
   eval_spacing_s: 2.0
   scenes_at_once: 8
 optim:
-  lr: 3.0e-4
+  lr: 1.0e-4
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 3000
+  steps: 1000
   schedule: cosine
-  warmup_steps: 200
+  warmup_steps: 50
+  init_from: runs/synthetic-finetune/best.json
   backbone_lr_scale: 0.5
   aux_loss: true
   centerline_loss_weight: 1.0
-seed: 0
-val_every: 1000
+  loss_weights: {class: 3.0, control_l1: 3.0, chamfer: 3.0, endpoints: 1.0, assoc: 4.0, end_to_start: 1.0}
+seed: 2
+val_every: 500
 checkpoint_every: 200
 log_every: 20

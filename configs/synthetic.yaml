@@ -1,5 +1,6 @@
 # Ours on the synthetic benchmark, sized for CPU training: the first stage of the shipped
-# checkpoints/synthetic model (second stage: configs/synthetic-finetune.yaml) and Ours in `lanegraph bench paper`.
+# checkpoints/synthetic model (then configs/synthetic-finetune.yaml and configs/synthetic-assoc.yaml) and Ours in
+# `lanegraph bench paper`.
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours

@@ -1,0 +1,50 @@
+# Third stage of the shipped checkpoints/synthetic model, after configs/synthetic.yaml (into runs/synthetic)
+# and configs/synthetic-finetune.yaml (into runs/synthetic-finetune): 1,000 steps from the second stage's
+# best weights at a lower rate, with the association loss weighted twice as much (the second stage's
+# connectivity, C-F, lagged its lane geometry, M-F), other batches (seed 2).
+# Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
+model:
+  kind: ours
+  backbone: mobilenet_v2
+  weights: ../shared/weights/mobilenet_v2-b0353104.pth
+  image_width: 400          # frames are resized to this (and K scaled) inside the model
+  image_height: 224
+  feature_channels: 64
+  output_stride: 8
+  aggregation: max
+  alignment: resample       # per-frame maps in their own BEV: cacheable for streaming
+  bev_resolution_m: 0.5
+  bev_downsample: 4
+  d_model: 128
+  n_heads: 4
+  ffn_dim: 256
+  n_encoder: 2
+  n_decoder: 3
+  n_queries: 40
+  dropout: 0.1
+data:
+  train: synthetic:train
+  val: synthetic:val
+  val_limit: 10
+  past: 1
+  future: 1
+  window_s: 2.0
+  eval_spacing_s: 2.0
+  scenes_at_once: 8
+optim:
+  lr: 1.0e-4
+  weight_decay: 1.0e-4
+  grad_clip: 1.0
+  batch_size: 2
+  steps: 1000
+  schedule: cosine
+  warmup_steps: 50
+  init_from: runs/synthetic-finetune/best.json
+  backbone_lr_scale: 0.5
+  aux_loss: true
+  centerline_loss_weight: 1.0
+  loss_weights: {class: 3.0, control_l1: 3.0, chamfer: 3.0, endpoints: 1.0, assoc: 4.0, end_to_start: 1.0}
+seed: 2
+val_every: 500
+checkpoint_every: 200
+log_every: 20
