@@ -89,8 +89,9 @@ def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: fl
 
 
 def _metrics(m: dict) -> dict:
-    return {k: m[k] for k in ("M-F", "Detect", "C-F")} | {"samples": m["samples"], "strict": {
-        k: m["strict"][k] for k in ("M-F", "Detect", "C-F")}}
+    """What the document shows of an evaluation: the three metrics, their parts, the strict variant."""
+    return {k: m[k] for k in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R")} | {
+        "samples": m["samples"], "strict": {k: m["strict"][k] for k in ("M-F", "Detect", "C-F")}}
 
 
 def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool) -> dict:
@@ -139,16 +140,29 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
     for name in ("stsu", "stetr", "ours"):
         if name not in speed:
-            speed[name] = bench_model(trained[name]["checkpoint"], repeats=1 if settings.smoke else settings.speed_repeats,
-                                      streaming_frames=(1, 3, 5))["ms_per_output"]
+            t0 = time.time()
+            ms = bench_model(trained[name]["checkpoint"], repeats=1 if settings.smoke else settings.speed_repeats,
+                             streaming_frames=(1, 3, 5))["ms_per_output"]
+            speed[name] = {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
-              "wall_s_this_run": round(time.time() - t_start, 1)}
+              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed)}
     _ablation_plot(evals, plot)
     result["out_dir"] = str(out)
     atomic_write_text(doc, results_markdown(result, command, Path(plot)))
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     return result
+
+
+def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
+    """Time spent per stage, summed over every invocation (work lost to an interruption and redone is
+    counted once): training (validation included), evaluation (rendering the test frames included), speed."""
+    train = sum(t["train_s"] for t in trained.values())
+    grid = max((e.get("eval_s_all_nine", 0.0) for e in evals.values()), default=0.0)
+    evaluate = sum(e.get("eval_s", 0.0) for k, e in evals.items() if not k.startswith("Ours(p")) + grid
+    bench = sum(v["bench_s"] for v in speed.values())
+    return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
+            "total": round(train + evaluate + bench, 1)}
 
 
 def paper_checks(evals: dict) -> list[tuple[str, bool, str]]:
@@ -219,13 +233,29 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     lines += ["", "## The paper's findings, checked", "", "| claim | holds | numbers (%) |", "|---|---|---|"]
     for claim, ok, numbers in paper_checks(evals):
         lines.append(f"| {claim} | {'yes' if ok else '**no**'} | {numbers} |")
+    lines += ["", "## Behind the numbers", "",
+              "M-F's precision and recall (means over the thresholds), C-F's precision and recall, and the strict "
+              "one-to-one variant (docs/metrics.md), in %:", "",
+              "| Method | Frames | precision | recall | C-P | C-R | strict M-F | strict Detect | strict C-F |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for key in ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)"):
+        e = evals[key]
+        parts = " | ".join(f"{100 * e[k]:.2f}" if k in e else "–" for k in ("mean_precision", "mean_recall", "C-P", "C-R"))
+        strict = " | ".join(f"{100 * e['strict'][k]:.2f}" for k in ("M-F", "Detect", "C-F"))
+        lines.append(f"| {key.split('(')[0]} | {key[key.index('(') + 1:-1]} | {parts} | {strict} |")
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
               "## Training time (this CPU, 2 cores)", "", "| model | steps | time |", "|---|---|---|"]
     for name, t in trained.items():
         lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min |")
+    sec = result["seconds"]
+    lines += ["", f"The whole run: {sec['total'] / 3600:.2f} h — training {sec['train'] / 60:.1f} min (validation "
+              f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
+              f"{sec['speed'] / 60:.1f} min; summed over its invocations, work redone after an interruption counted once "
+              f"({'within' if sec['total'] <= 4 * 3600 else '**over**'} the 4-hour budget)."]
     lines += ["", "## Speed (ms per output, frames of 800×448, this CPU)", "",
               "| model | way | T = 1 | T = 3 | T = 5 |", "|---|---|---|---|---|"]
-    for name, ms in speed.items():
+    for name, entry in speed.items():
+        ms = entry["ms_per_output"]
         for way, row in ms.items():
             lines.append(f"| {name} | {way} | " + " | ".join(str(row.get(k, "–")) for k in ("1", "3", "5")) + " |")
     return "\n".join(lines) + "\n"

@@ -16,6 +16,9 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert all(0 <= e["M-F"] <= 1 for e in out["evaluations"].values())
     text = doc.read_text()
     assert "| STSU | 1 |" in text and "| Ours | 3 |" in text and "Smoke run" in text and "adding future frames" in text
+    assert "Behind the numbers" in text and "| STETR | 3 |" in text
+    assert "The whole run:" in text and out["seconds"]["total"] >= out["seconds"]["train"] > 0
+    assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
     assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert len([k for k in results["evaluations"] if k.startswith("Ours(p")]) == 9
