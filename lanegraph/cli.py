@@ -236,7 +236,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         plot = str(Path(doc).parent / "img" / "ablation.png")
         full = run_paper_benchmark(out, doc, plot, PaperSettings(smoke=args.smoke), progress=not args.json, command=command)
         result = {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in
-                  ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")}}
+                  ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")}, "seconds": full["seconds"]}
     elif args.what == "postmerge":
         from lanegraph.atomic_files import atomic_write_text
         from lanegraph.postmerge_tuning import tune_postmerge, tuning_markdown
