@@ -74,14 +74,20 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tens
 def export_model_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, metadata: dict | None = None) -> Path:
     """A training checkpoint without its optimizer state (what a release ships): the model's weights,
     the config and the metadata (updated with ``metadata``), written atomically to ``dst``."""
+    meta, tensors = read_checkpoint(src)
+    model = {k: v for k, v in tensors.items() if k.startswith("model/")}
+    return _write_model_checkpoint(dst, model, meta["config"], {**meta.get("metadata", {}), **(metadata or {})})
+
+
+def _write_model_checkpoint(dst: str | os.PathLike, tensors: dict[str, torch.Tensor], config: dict, metadata: dict) -> Path:
+    """Weights ("model/…" tensors) and the config as read from a checkpoint → NAME.safetensors + NAME.json, atomically."""
     from safetensors.torch import save
 
-    meta, tensors = read_checkpoint(src)
     weights_path, meta_path = _paths(dst)
-    blob = save({k: v.contiguous() for k, v in tensors.items() if k.startswith("model/")})
+    blob = save({k: v.contiguous() for k, v in tensors.items()})
     atomic_write_bytes(weights_path, blob)
-    out = {"format": FORMAT, "config": meta["config"], "metadata": {**meta.get("metadata", {}), **(metadata or {})},
-           "weights": weights_path.name, "sha256": hashlib.sha256(blob).hexdigest()}
+    out = {"format": FORMAT, "config": config, "metadata": metadata, "weights": weights_path.name,
+           "sha256": hashlib.sha256(blob).hexdigest()}
     atomic_write_text(meta_path, json.dumps(out, indent=1) + "\n")
     return meta_path
 
@@ -96,38 +102,23 @@ def average_checkpoints(sources: list[str | os.PathLike], dst: str | os.PathLike
     averaging). BatchNorm running statistics are averaged like weights; integer counters are taken
     from the last source. Sources with other model configs or other tensor names are refused.
     """
-    from safetensors.torch import save
-
     if len(sources) < 2:
         raise InputError("average_checkpoints: expected at least two checkpoints")
     weights = [1.0 / len(sources)] * len(sources) if weights is None else [float(w) for w in weights]
     if len(weights) != len(sources) or abs(sum(weights) - 1.0) > 1e-6 or min(weights) < 0:
         raise InputError(f"average_checkpoints: expected {len(sources)} non-negative weights summing to 1, got {weights}")
     read = [read_checkpoint(src) for src in sources]
-    meta, _ = read[-1]
-    mean: dict[str, torch.Tensor] = {}
+    meta, last = read[-1]
+    names = [k for k in last if k.startswith("model/")]
     for src, (m, tensors) in zip(sources, read):
         if m["config"]["model"] != meta["config"]["model"]:
             raise InputError(f"{src}: another model config than {sources[-1]}; only checkpoints of one model average")
-        names = {k for k in tensors if k.startswith("model/")}
-        if names != {k for k in read[-1][1] if k.startswith("model/")}:
+        if {k for k in tensors if k.startswith("model/")} != set(names):
             raise InputError(f"{src}: other tensors than {sources[-1]}")
-    for name in (k for k in read[-1][1] if k.startswith("model/")):
-        last = read[-1][1][name]
-        if not last.is_floating_point():
-            mean[name] = last.contiguous()
-            continue
-        acc = sum(w * t[name].double() for w, (_, t) in zip(weights, read))
-        mean[name] = acc.to(last.dtype).contiguous()
-    blob = save(mean)
-    weights_path, meta_path = _paths(dst)
-    atomic_write_bytes(weights_path, blob)
+    mean = {name: sum(w * t[name].double() for w, (_, t) in zip(weights, read)).to(last[name].dtype)
+            if last[name].is_floating_point() else last[name] for name in names}
     averaged = {"averaged_from": [str(s) for s in sources], "average_weights": weights}
-    out = {"format": FORMAT, "config": meta["config"],
-           "metadata": {**meta.get("metadata", {}), **averaged, **(metadata or {})},
-           "weights": weights_path.name, "sha256": hashlib.sha256(blob).hexdigest()}
-    atomic_write_text(meta_path, json.dumps(out, indent=1) + "\n")
-    return meta_path
+    return _write_model_checkpoint(dst, mean, meta["config"], {**meta.get("metadata", {}), **averaged, **(metadata or {})})
 
 
 def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn.Module, TrainConfig, dict]:

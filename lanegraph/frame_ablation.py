@@ -15,21 +15,26 @@ import sys
 
 import torch
 
-from lanegraph.bev_warp import resample_bev
 from lanegraph.image_encoder import fit_images_to_model
 from lanegraph.lane_graph import LaneGraph
 from lanegraph.lane_graph_dataset import FrameSampling, LaneGraphDataset, collate_samples, sample_truth
+from lanegraph.prediction import predict_sample
 from lanegraph.stsu_metrics import score_graphs
 from lanegraph.temporal_bev_model import TemporalBEVModel, outputs_to_lane_graphs
 
 FRAME_KEYS = ("images", "K", "world_from_ego", "cam_from_ref_ground", "offsets_s")
 
 
-def window_subset(sample: dict, past: int, future: int, spacing_s: float) -> dict:
-    """An uncollated sample (see :class:`~lanegraph.lane_graph_dataset.LaneGraphDataset`) → the same sample
-    with only the frames of a window of ``past`` frames before and ``future`` after the reference."""
+def window_frames(sample: dict, past: int, future: int, spacing_s: float) -> list[int]:
+    """The places, among an uncollated sample's frames (see :class:`~lanegraph.lane_graph_dataset.LaneGraphDataset`),
+    of the frames of a window of ``past`` frames before and ``future`` after the reference."""
     offsets = sample["offsets_s"].double() / spacing_s  # multiples of the spacing (within the lookup tolerance)
-    keep = [t for t, k in enumerate(offsets.tolist()) if -past - 0.5 < k < future + 0.5]
+    return [t for t, k in enumerate(offsets.tolist()) if -past - 0.5 < k < future + 0.5]
+
+
+def window_subset(sample: dict, past: int, future: int, spacing_s: float) -> dict:
+    """An uncollated sample → the same sample with only the frames of a window (see :func:`window_frames`)."""
+    keep = window_frames(sample, past, future, spacing_s)
     out = dict(sample)
     for key in FRAME_KEYS:
         out[key] = sample[key][keep]
@@ -37,25 +42,11 @@ def window_subset(sample: dict, past: int, future: int, spacing_s: float) -> dic
     return out
 
 
-class _SharedFrameMaps:
-    """The per-frame BEV maps of one sample's frames for a resample-alignment Ours, computed once."""
-
-    def __init__(self, model: TemporalBEVModel, sample: dict) -> None:
-        images, K = fit_images_to_model(sample["images"], sample["K"], model.image_size)  # (T, 3, h, w)
-        cam_from_ref = sample["cam_from_ref_ground"]  # (T, 4, 4) float64
-        cam_from_own = cam_from_ref[int(sample["ref"])]  # the reference's camera mounting
-        t = len(images)
-        self.maps, self.masks = model.own_frame_maps(images, K, cam_from_own[None].repeat(t, 1, 1))
-        # Reference ground → each frame's own ground, as TemporalBEVModel.frame_maps derives it.
-        self.own_from_ref = torch.linalg.inv(cam_from_own.double())[None] @ cam_from_ref.double()
-        self.offsets = sample["offsets_s"]
-        self.model = model
-
-    def predict(self, sub: dict, sample_id: str) -> LaneGraph:
-        idx = [int(torch.nonzero(self.offsets == o)[0]) for o in sub["offsets_s"]]
-        bev, mask = resample_bev(self.maps[idx], self.masks[idx], self.own_from_ref[idx], self.model.fov_grid)
-        out = self.model.decode(bev[None], mask[None], torch.ones(1, len(idx), dtype=torch.bool))
-        return outputs_to_lane_graphs(out, sample_ids=[sample_id])[0]
+def _own_frame_maps(model: TemporalBEVModel, sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """A resample-alignment Ours' per-frame maps of all of an uncollated sample's frames, each in its own BEV."""
+    images, K = fit_images_to_model(sample["images"], sample["K"], model.image_size)  # (T, 3, h, w)
+    cam_from_own = model.camera_mounting(sample["cam_from_ref_ground"][None], torch.tensor([int(sample["ref"])]))
+    return model.own_frame_maps(images, K, cam_from_own.repeat(len(images), 1, 1))
 
 
 @torch.no_grad()
@@ -75,14 +66,15 @@ def evaluate_frame_grid(model: torch.nn.Module, sequences: list, max_past: int =
     gts = []
     for i in tqdm(range(len(ds)), desc=f"eval p≤{max_past} f≤{max_future}", disable=not progress, file=sys.stderr):
         raw = ds[i]
-        frames = _SharedFrameMaps(model, raw) if shared else None
+        own = _own_frame_maps(model, raw) if shared else None
         for p, f in windows:
-            sub = window_subset(raw, p, f, spacing_s)
-            if frames is not None:
-                preds[(p, f)].append(frames.predict(sub, raw["sample_id"]))
-            else:
-                s = collate_samples([sub])
-                out = model(s["images"], s["K"], s["cam_from_ref_ground"], s["frame_mask"], ref=s["ref"])
-                preds[(p, f)].append(outputs_to_lane_graphs(out, sample_ids=s["sample_id"])[0])
+            if own is None:
+                preds[(p, f)].append(predict_sample(model, collate_samples([window_subset(raw, p, f, spacing_s)])))
+                continue
+            keep = window_frames(raw, p, f, spacing_s)
+            bev, mask = model.align_own_maps(own[0][keep], own[1][keep], raw["cam_from_ref_ground"][keep][None],
+                                             torch.tensor([keep.index(int(raw["ref"]))]))
+            out = model.decode(bev[None], mask[None], torch.ones(1, len(keep), dtype=torch.bool))
+            preds[(p, f)].append(outputs_to_lane_graphs(out, sample_ids=[raw["sample_id"]])[0])
         gts.append(sample_truth(raw))
     return {w: score_graphs(gts, preds[w]) for w in windows}, preds

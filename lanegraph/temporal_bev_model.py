@@ -128,9 +128,22 @@ class TemporalBEVModel(nn.Module):
             if t > 1:
                 raise ValueError("alignment='resample' needs ref (the reference frame's place) for more than one frame")
             ref = torch.zeros(b, dtype=torch.long, device=images.device)
-        rows = torch.arange(b, device=images.device)
-        cam_from_own = cam_from_ref_ground[rows, ref.to(images.device)]  # (B, 4, 4): the reference sees its own ground
+        cam_from_own = self.camera_mounting(cam_from_ref_ground, ref)
         own, own_mask = self.own_frame_maps(images, K, cam_from_own.repeat_interleave(t, dim=0))
+        return self.align_own_maps(own, own_mask, cam_from_ref_ground, ref)
+
+    @staticmethod
+    def camera_mounting(cam_from_ref_ground: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+        """(B, T, 4, 4), ref (B,) → each sample's camera from its own cam-ground frame (B, 4, 4): the
+        reference's entry (the reference sees its own ground; all frames share the mounting)."""
+        rows = torch.arange(cam_from_ref_ground.shape[0], device=cam_from_ref_ground.device)
+        return cam_from_ref_ground[rows, ref.to(cam_from_ref_ground.device)]
+
+    def align_own_maps(self, own: torch.Tensor, own_mask: torch.Tensor, cam_from_ref_ground: torch.Tensor,
+                       ref: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Frames' maps in their own BEV (B·T, C, Y, X) with masks → the same in the reference's BEV,
+        ``cam_from_ref_ground`` (B, T, 4, 4), ``ref`` (B,) the reference's place among the frames."""
+        cam_from_own = self.camera_mounting(cam_from_ref_ground, ref)
         # Reference ground → each frame's own ground: (cam_from_own)⁻¹ · cam_from_ref_ground.
         own_from_ref = torch.linalg.inv(cam_from_own.double())[:, None] @ cam_from_ref_ground.double()
         return resample_bev(own, own_mask, own_from_ref.flatten(0, 1), self.fov_grid)  # float64 geometry
