@@ -43,9 +43,10 @@ def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", p
 @torch.no_grad()
 def evaluate_model(model: torch.nn.Module, sequences: list, past: int = 1, future: int = 1, spacing_s: float = 2.0,
                    method: str = "model", postmerge_thresholds: PostMergeThresholds = PostMergeThresholds(),
-                   progress: bool = False) -> tuple[dict, list[LaneGraph]]:
+                   progress: bool = False, per_sequence: bool = False) -> tuple[dict, list[LaneGraph]]:
     """Every labelled frame of ``sequences`` predicted (by the model or by PostMerge) and scored:
-    (STSU's metrics with the strict variant, the predictions)."""
+    (STSU's metrics with the strict variant — and each sequence's counters with ``per_sequence``, see
+    :func:`~lanegraph.stsu_metrics.score_graphs` —, the predictions)."""
     from tqdm import tqdm
 
     if method not in ("model", "postmerge"):
@@ -58,4 +59,4 @@ def evaluate_model(model: torch.nn.Module, sequences: list, past: int = 1, futur
         s = collate_samples([raw])
         preds.append(predict_sample(model, s) if method == "model" else predict_postmerge(model, s, postmerge_thresholds))
         gts.append(sample_truth(raw))
-    return score_graphs(gts, preds), preds
+    return score_graphs(gts, preds, per_sequence=per_sequence), preds

@@ -51,11 +51,11 @@ def _own_frame_maps(model: TemporalBEVModel, sample: dict) -> tuple[torch.Tensor
 
 @torch.no_grad()
 def evaluate_frame_grid(model: torch.nn.Module, sequences: list, max_past: int = 2, max_future: int = 2,
-                        spacing_s: float = 2.0, progress: bool = False
+                        spacing_s: float = 2.0, progress: bool = False, per_sequence: bool = False
                         ) -> tuple[dict[tuple[int, int], dict], dict[tuple[int, int], list[LaneGraph]]]:
     """Every labelled frame of ``sequences`` predicted with each window (p, f), p ≤ max_past, f ≤ max_future
     → ({(p, f): STSU's metrics (with the strict variant)}, {(p, f): the predictions}), what
-    :func:`~lanegraph.evaluation.evaluate_model` gives for ``past=p, future=f``."""
+    :func:`~lanegraph.evaluation.evaluate_model` gives for ``past=p, future=f`` (and ``per_sequence``)."""
     from tqdm import tqdm
 
     model.eval()
@@ -77,4 +77,4 @@ def evaluate_frame_grid(model: torch.nn.Module, sequences: list, max_past: int =
             out = model.decode(bev[None], mask[None], torch.ones(1, len(keep), dtype=torch.bool))
             preds[(p, f)].append(outputs_to_lane_graphs(out, sample_ids=[raw["sample_id"]])[0])
         gts.append(sample_truth(raw))
-    return {w: score_graphs(gts, preds[w]) for w in windows}, preds
+    return {w: score_graphs(gts, preds[w], per_sequence=per_sequence) for w in windows}, preds

@@ -44,6 +44,11 @@ SMOKE_OVERRIDES = ["model.image_width=160", "model.image_height=96", "model.d_mo
                    "data.train_limit=2", "data.val_limit=1", "val_every=1000", "checkpoint_every=1"]
 
 
+# What follows this line in docs/results.md is prose written from the measurements (why a claim fails);
+# regenerating the document keeps it.
+HAND_WRITTEN = "<!-- Written by hand below this line, from the measurements above; kept when the document is regenerated. -->"
+
+
 @dataclass(frozen=True)
 class PaperSettings:
     eval_split: str = "test"
@@ -84,14 +89,16 @@ def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: fl
     from lanegraph.evaluation import evaluate_model
 
     model, _, _ = load_model(checkpoint)
-    m, _ = evaluate_model(model, seqs, past, future, spacing_s, method)
+    m, _ = evaluate_model(model, seqs, past, future, spacing_s, method, per_sequence=True)
     return _metrics(m)
 
 
 def _metrics(m: dict) -> dict:
-    """What the document shows of an evaluation: the three metrics, their parts, the strict variant."""
+    """What the document shows of an evaluation: the three metrics, their parts, the strict variant, and
+    each sequence's counters (for the paired bootstrap)."""
     return {k: m[k] for k in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R")} | {
-        "samples": m["samples"], "strict": {k: m["strict"][k] for k in ("M-F", "Detect", "C-F")}}
+        "samples": m["samples"], "strict": {k: m["strict"][k] for k in ("M-F", "Detect", "C-F")},
+        "per_sequence": m["per_sequence"]}
 
 
 def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool) -> dict:
@@ -99,7 +106,7 @@ def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool
     from lanegraph.frame_ablation import evaluate_frame_grid
 
     model, _, _ = load_model(checkpoint)
-    grid, _ = evaluate_frame_grid(model, seqs, 2, 2, spacing_s, progress)
+    grid, _ = evaluate_frame_grid(model, seqs, 2, 2, spacing_s, progress, per_sequence=True)
     return {w: _metrics(m) for w, m in grid.items()}
 
 
@@ -149,9 +156,16 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed)}
     _ablation_plot(evals, plot)
     result["out_dir"] = str(out)
-    atomic_write_text(doc, results_markdown(result, command, Path(plot)))
+    old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
+    atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     return result
+
+
+def hand_written_part(text: str) -> str:
+    """The hand-written tail of an existing results document (from :data:`HAND_WRITTEN` on), or ""."""
+    i = text.find(HAND_WRITTEN)
+    return "" if i < 0 else "\n" + text[i:]
 
 
 def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
@@ -165,27 +179,46 @@ def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
             "total": round(train + evaluate + bench, 1)}
 
 
-def paper_checks(evals: dict) -> list[tuple[str, bool, str]]:
-    """The paper's findings as (claim, holds, the numbers behind it)."""
+# Each claim: the comparisons (a, b, metric, margin, strict) that must all hold: a − b > margin (strict) or ≥ margin.
+CLAIMS = [
+    ("Ours(3) > Ours(1) > STSU(1) in M-F", [("Ours(3)", "Ours(1)", "M-F", 0.0, True),
+                                            ("Ours(1)", "STSU(1)", "M-F", 0.0, True)]),
+    ("Ours(3) ≥ STSU(1) + 2 points in C-F", [("Ours(3)", "STSU(1)", "C-F", 0.02, False)]),
+    ("PostMerge(3) ≥ STSU(1) in M-F", [("PostMerge(3)", "STSU(1)", "M-F", 0.0, False)]),
+    ("STETR(3) > STSU(1) in C-F", [("STETR(3)", "STSU(1)", "C-F", 0.0, True)]),
+    ("in the ablation, adding future frames raises M-F",
+     [(f"Ours(p{p},f{f + 1})", f"Ours(p{p},f{f})", "M-F", 0.0, True) for p in range(3) for f in range(2)]),
+]
+
+
+def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
+    """The paper's findings checked: per claim ``claim``, ``holds``, ``numbers`` (text, %) and
+    ``comparisons`` — each a − b with its paired-bootstrap interval over the test sequences
+    (:func:`~lanegraph.paired_bootstrap.paired_bootstrap`; None where an evaluation lacks per-sequence counters)."""
+    from lanegraph.paired_bootstrap import paired_bootstrap
+
     def v(key, metric):
         return 100 * evals[key][metric]
 
-    checks = [
-        ("Ours(3) > Ours(1) > STSU(1) in M-F", v("Ours(3)", "M-F") > v("Ours(1)", "M-F") > v("STSU(1)", "M-F"),
-         f"{v('Ours(3)', 'M-F'):.2f} / {v('Ours(1)', 'M-F'):.2f} / {v('STSU(1)', 'M-F'):.2f}"),
-        ("Ours(3) ≥ STSU(1) + 2 points in C-F", v("Ours(3)", "C-F") >= v("STSU(1)", "C-F") + 2.0,
-         f"{v('Ours(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}"),
-        ("PostMerge(3) ≥ STSU(1) in M-F", v("PostMerge(3)", "M-F") >= v("STSU(1)", "M-F"),
-         f"{v('PostMerge(3)', 'M-F'):.2f} vs {v('STSU(1)', 'M-F'):.2f}"),
-        ("STETR(3) > STSU(1) in C-F", v("STETR(3)", "C-F") > v("STSU(1)", "C-F"),
-         f"{v('STETR(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}"),
-    ]
-    fut = [v(f"Ours(p{p},f{f})", "M-F") for p in range(3) for f in range(3)]
-    more_future = all(v(f"Ours(p{p},f{f + 1})", "M-F") > v(f"Ours(p{p},f{f})", "M-F") for p in range(3) for f in range(2))
-    checks.append(("in the ablation, adding future frames raises M-F", more_future,
-                   "M-F by past (rows) × future (columns): " + "; ".join(
-                       " ".join(f"{x:.2f}" for x in fut[3 * p:3 * p + 3]) for p in range(3))))
-    return checks
+    numbers = {
+        CLAIMS[0][0]: f"{v('Ours(3)', 'M-F'):.2f} / {v('Ours(1)', 'M-F'):.2f} / {v('STSU(1)', 'M-F'):.2f}",
+        CLAIMS[1][0]: f"{v('Ours(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}",
+        CLAIMS[2][0]: f"{v('PostMerge(3)', 'M-F'):.2f} vs {v('STSU(1)', 'M-F'):.2f}",
+        CLAIMS[3][0]: f"{v('STETR(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}",
+        CLAIMS[4][0]: "M-F by past (rows) × future (columns): " + "; ".join(
+            " ".join(f"{v(f'Ours(p{p},f{f})', 'M-F'):.2f}" for f in range(3)) for p in range(3)),
+    }
+    out = []
+    for claim, comparisons in CLAIMS:
+        holds, rows = True, []
+        for a, b, metric, margin, strict in comparisons:
+            d = evals[a][metric] - evals[b][metric]
+            holds &= bool(d > margin if strict else d >= margin)
+            boot = (paired_bootstrap(evals[a]["per_sequence"], evals[b]["per_sequence"], metric, margin, resamples)
+                    if "per_sequence" in evals[a] and "per_sequence" in evals[b] else None)
+            rows.append({"a": a, "b": b, "metric": metric, "margin": margin, "difference": d, "bootstrap": boot})
+        out.append({"claim": claim, "holds": holds, "numbers": numbers[claim], "comparisons": rows})
+    return out
 
 
 def _ablation_plot(evals: dict, path: str | Path) -> None:
@@ -230,9 +263,25 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         frames = key[key.index("(") + 1:-1]
         lines.append(f"| {key.split('(')[0]} | {frames} | {100 * e['M-F']:.2f} | {100 * e['Detect']:.2f} | "
                      f"{100 * e['C-F']:.2f} | {p[0]} | {p[1]} | {p[2]} |")
+    checks = paper_checks(evals)
     lines += ["", "## The paper's findings, checked", "", "| claim | holds | numbers (%) |", "|---|---|---|"]
-    for claim, ok, numbers in paper_checks(evals):
-        lines.append(f"| {claim} | {'yes' if ok else '**no**'} | {numbers} |")
+    for c in checks:
+        lines.append(f"| {c['claim']} | {'yes' if c['holds'] else '**no**'} | {c['numbers']} |")
+    rows = [r for c in checks for r in c["comparisons"] if r["bootstrap"] is not None]
+    if rows:
+        n = rows[0]["bootstrap"]["sequences"]
+        lines += ["", f"How sure each comparison is: the difference (points) with its 95 % interval from a paired "
+                  f"bootstrap over the {n} test sequences (2,000 resamples; `lanegraph/paired_bootstrap.py`), and the "
+                  "share of resamples where the first method is ahead of the second by more than the margin. An "
+                  "interval that contains the margin means this test set does not settle the comparison.", "",
+                  "| comparison | metric | margin | difference | 95 % interval | ahead by the margin | settled |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in rows:
+            b = r["bootstrap"]
+            lo, hi, m = 100 * b["low"], 100 * b["high"], 100 * r["margin"]
+            settled = "yes, holds" if lo > m else ("yes, fails" if hi < m else "no")
+            lines.append(f"| {r['a']} − {r['b']} | {r['metric']} | {m:g} | {100 * r['difference']:+.2f} | "
+                         f"[{lo:+.2f}, {hi:+.2f}] | {100 * b['above_margin']:.0f} % | {settled} |")
     lines += ["", "## Behind the numbers", "",
               "M-F's precision and recall (means over the thresholds), C-F's precision and recall, and the strict "
               "one-to-one variant (docs/metrics.md), in %:", "",

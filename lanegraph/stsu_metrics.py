@@ -112,6 +112,23 @@ class STSUMetrics:
         return summarize(self.tp, self.fp, self.fn, self.detected, self.gt_lanes, self.c_tp, self.c_fp, self.c_fn,
                          self.samples)
 
+    def counters(self) -> list[float]:
+        """Everything accumulated as one flat list (tp, fp, fn per threshold, then detected, gt_lanes, c_tp,
+        c_fp, c_fn, samples): the counters of several sample sets add up to those of their union, and
+        :func:`summarize_counters` turns any such sum into the metrics."""
+        return [*map(float, self.tp), *map(float, self.fp), *map(float, self.fn), float(self.detected),
+                float(self.gt_lanes), float(self.c_tp), float(self.c_fp), float(self.c_fn), float(self.samples)]
+
+
+def summarize_counters(counters) -> dict:
+    """:meth:`STSUMetrics.counters` (or a sum of them) → the metrics of :func:`summarize`."""
+    c = np.asarray(counters, dtype=np.float64)
+    k = len(THRESHOLDS)
+    if c.shape != (3 * k + 6,):
+        raise ValueError(f"expected {3 * k + 6} counters, got shape {c.shape}")
+    detected, gt_lanes, c_tp, c_fp, c_fn, samples = c[3 * k:]
+    return summarize(c[:k], c[k:2 * k], c[2 * k:3 * k], detected, gt_lanes, c_tp, c_fp, c_fn, int(samples))
+
 
 def summarize(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, detected: int, gt_lanes: int, c_tp: int, c_fp: int,
               c_fn: int, samples: int) -> dict:
@@ -137,12 +154,18 @@ def summarize(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, detected: int, gt_
     }
 
 
+def sequence_of(sample_id: str) -> str:
+    """The sequence a sample belongs to: its id up to the last "/" (ids are ``<sequence>/<frame>``)."""
+    return sample_id.rsplit("/", 1)[0]
+
+
 def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float = 0.3, assoc_thresh: float = 0.4,
-                 gt_source: str = "GT", pred_source: str = "PRED") -> dict:
+                 gt_source: str = "GT", pred_source: str = "PRED", per_sequence: bool = False) -> dict:
     """STSU's metrics (and the strict variant under ``"strict"``) over samples matched by id.
 
     A GT sample missing from ``pred`` counts as predicting nothing; a predicted sample absent from
-    ``gt`` (or any duplicate sample id) is an error."""
+    ``gt`` (or any duplicate sample id) is an error. ``per_sequence`` adds ``"per_sequence"``:
+    {sequence: :meth:`STSUMetrics.counters`} (for resampling sequences, :mod:`lanegraph.paired_bootstrap`)."""
     from lanegraph.errors import InputError
 
     by_id: dict[str, LaneGraph] = {}
@@ -163,6 +186,7 @@ def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float
 
     metrics = STSUMetrics(exist_thresh, assoc_thresh)
     strict = StrictMetrics(exist_thresh, assoc_thresh)
+    groups: dict[str, STSUMetrics] = {}
     missing = 0
     for g in gt:
         p = by_id.get(g.sample_id)
@@ -171,7 +195,11 @@ def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float
             p = LaneGraph.empty(g.sample_id)
         metrics.update(p, g)
         strict.update(p, g)
+        if per_sequence:
+            groups.setdefault(sequence_of(g.sample_id), STSUMetrics(exist_thresh, assoc_thresh)).update(p, g)
     out = metrics.compute()
     out["missing_predictions"] = missing
     out["strict"] = strict.compute()
+    if per_sequence:
+        out["per_sequence"] = {name: m.counters() for name, m in groups.items()}
     return out

@@ -25,3 +25,51 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     # Rerunning finds every stage done and rewrites the same document.
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0 and "training" not in res.stderr and "evaluating" not in res.stderr
+
+
+def _fake_evaluations():
+    """Evaluations of known order: lower noise scores higher on every metric."""
+    import dataclasses
+
+    from lanegraph.benchmarks import random_lane_graphs
+    from lanegraph.paper_benchmark import _metrics
+    from lanegraph.stsu_metrics import score_graphs
+
+    def ev(noise_m, edge_scale=1.0):
+        gts, _ = random_lane_graphs(16, lanes=6, seed=2)
+        _, preds = random_lane_graphs(16, lanes=6, seed=2, noise_m=noise_m)
+        preds = [dataclasses.replace(g, edge_scores=edge_scale * g.edge_scores) for g in preds]
+        name = lambda graphs: [dataclasses.replace(g, sample_id=f"seq{k % 4}/{k}") for k, g in enumerate(graphs)]
+        return _metrics(score_graphs(name(gts), name(preds), per_sequence=True))
+
+    # STETR keeps fewer edges than STSU (all scores halved), so fewer connections are found: a failing claim.
+    evals = {"STSU(1)": ev(1.0), "PostMerge(3)": ev(0.9), "STETR(3)": ev(1.0, edge_scale=0.5)}
+    for p in range(3):
+        for f in range(3):
+            evals[f"Ours(p{p},f{f})"] = ev(0.6 - 0.1 * f - 0.02 * p)
+    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
+    return evals
+
+
+def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept():
+    from pathlib import Path
+
+    from lanegraph.paper_benchmark import HAND_WRITTEN, hand_written_part, paper_checks, results_markdown
+
+    evals = _fake_evaluations()
+    checks = {c["claim"]: c for c in paper_checks(evals, resamples=200)}
+    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"]
+    assert not checks["STETR(3) > STSU(1) in C-F"]["holds"]
+    assert checks["in the ablation, adding future frames raises M-F"]["holds"]
+    stetr = checks["STETR(3) > STSU(1) in C-F"]["comparisons"][0]
+    assert stetr["difference"] < 0 and stetr["bootstrap"]["low"] <= stetr["difference"] <= stetr["bootstrap"]["high"]
+    assert len(checks["in the ablation, adding future frames raises M-F"]["comparisons"]) == 6
+    result = {"evaluations": evals, "speed": {}, "trained": {"stsu": {"steps": 1, "train_s": 60.0}},
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0}, "out_dir": "run",
+              "seconds": {"total": 100.0, "train": 60.0, "evaluate": 30.0, "speed": 10.0}}
+    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
+    assert "| STETR(3) > STSU(1) in C-F | **no** |" in text
+    assert "paired bootstrap over the 4 test sequences" in text and "| STETR(3) − STSU(1) | C-F | 0 |" in text
+    assert hand_written_part(text) == "" and HAND_WRITTEN not in text
+    prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
+    assert hand_written_part(text + "\n" + prose) == "\n" + prose

@@ -188,3 +188,20 @@ def test_score_command(tmp_path):
     res = subprocess.run([sys.executable, "-m", "lanegraph", "score", "--gt", str(tmp_path / "gt.jsonl"), "--pred",
                           str(tmp_path / "extra.jsonl")], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "nowhere/000001" in res.stderr
+
+
+def test_per_sequence_counters_add_up_to_the_whole():
+    import dataclasses
+
+    from lanegraph.stsu_metrics import summarize_counters
+
+    gts, preds = random_lane_graphs(9, lanes=5, seed=4)
+    name = lambda graphs: [dataclasses.replace(g, sample_id=f"s{k % 3}/{k}") for k, g in enumerate(graphs)]
+    out = score_graphs(name(gts), name(preds)[:8], per_sequence=True)  # the last sample predicts nothing
+    assert sorted(out["per_sequence"]) == ["s0", "s1", "s2"]
+    total = summarize_counters(np.sum([c for c in out["per_sequence"].values()], axis=0))
+    for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R", "samples", "gt_lanes"):
+        assert total[key] == pytest.approx(out[key], abs=1e-12), key
+    assert "per_sequence" not in score_graphs(gts, preds)
+    with pytest.raises(ValueError, match="counters"):
+        summarize_counters([1.0, 2.0])
