@@ -152,9 +152,12 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
                              streaming_frames=(1, 3, 5))["ms_per_output"]
             speed[name] = {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
+    validation = {name: list(_training_log(out / name / "log.jsonl")[1].items())[-1:] for name in trained}
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
+              "validation": {name: {"step": v[0][0], **v[0][1]} for name, v in validation.items() if v},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed)}
     _ablation_plot(evals, plot)
+    _training_plot(out, tuple(trained), Path(plot).with_name("paper-training.png"))
     result["out_dir"] = str(out)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
@@ -247,6 +250,55 @@ def _ablation_plot(evals: dict, path: str | Path) -> None:
     plt.close(fig)
 
 
+def _training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
+    """A run's log.jsonl → ({step: training loss}, {step: validation metrics}); a step logged twice (a chunk
+    redone after an interruption) keeps its last entry."""
+    loss, val = {}, {}
+    if path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            row = json.loads(line)
+            if "val" in row:
+                val[row["step"]] = row["val"]
+            elif "loss" in row:
+                loss[row["step"]] = row["loss"]
+    return dict(sorted(loss.items())), dict(sorted(val.items()))
+
+
+def _training_plot(out: Path, names: tuple[str, ...], path: Path) -> None:
+    """Each model's training loss (running mean of 20 logged steps) and its validation M-F and C-F."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.6), dpi=110)
+    for k, name in enumerate(names):
+        loss, val = _training_log(out / name / "log.jsonl")
+        color = f"C{k}"
+        if loss:
+            steps, values = np.array(list(loss)), np.array(list(loss.values()))
+            w = min(20, len(values))
+            left.plot(steps[w - 1:], np.convolve(values, np.ones(w) / w, mode="valid"), color=color, label=name)
+        if val:
+            steps = list(val)
+            right.plot(steps, [100 * v["M-F"] for v in val.values()], "o-", color=color, label=f"{name} M-F")
+            right.plot(steps, [100 * v["C-F"] for v in val.values()], "s--", color=color, label=f"{name} C-F")
+    left.set_xlabel("step")
+    left.set_ylabel("training loss (running mean)")
+    left.set_title("training loss", fontsize=9)
+    right.set_xlabel("step")
+    right.set_ylabel("%")
+    right.set_title("validation (first sequences of synthetic:val)", fontsize=9)
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+        if ax.has_data():
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def results_markdown(result: dict, command: str, plot: Path) -> str:
     evals, speed, trained, s = result["evaluations"], result["speed"], result["trained"], result["settings"]
     lines = ["# The paper's comparison on the synthetic benchmark", "",
@@ -293,9 +345,12 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         strict = " | ".join(f"{100 * e['strict'][k]:.2f}" for k in ("M-F", "Detect", "C-F"))
         lines.append(f"| {key.split('(')[0]} | {key[key.index('(') + 1:-1]} | {parts} | {strict} |")
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
-              "## Training time (this CPU, 2 cores)", "", "| model | steps | time |", "|---|---|---|"]
+              "## Training (this CPU, 2 cores)", "", f"![training]({Path('img') / 'paper-training.png'})", "",
+              "| model | steps | time | validation at the last step: M-F / Detect / C-F (%) |", "|---|---|---|---|"]
     for name, t in trained.items():
-        lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min |")
+        v = result.get("validation", {}).get(name)
+        val = f"{100 * v['M-F']:.1f} / {100 * v['Detect']:.1f} / {100 * v['C-F']:.1f} (step {v['step']})" if v else "–"
+        lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min | {val} |")
     sec = result["seconds"]
     lines += ["", f"The whole run: {sec['total'] / 3600:.2f} h — training {sec['train'] / 60:.1f} min (validation "
               f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "

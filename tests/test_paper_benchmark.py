@@ -20,6 +20,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert "The whole run:" in text and out["seconds"]["total"] >= out["seconds"]["train"] > 0
     assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
     assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
+    assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000 and "paper-training.png" in text
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert len([k for k in results["evaluations"] if k.startswith("Ours(p")]) == 9
     # Rerunning finds every stage done and rewrites the same document.
