@@ -36,10 +36,12 @@ def test_a_window_subset_has_the_frames_a_smaller_window_reads():
 def test_one_pass_gives_the_metrics_of_separate_evaluations(alignment):
     model = _model(alignment)
     seqs = cached_sequences([LazySyntheticSequence(33, CFG)])
-    grid, preds = evaluate_frame_grid(model, seqs, max_past=1, max_future=2, spacing_s=1.0)
+    grid, preds = evaluate_frame_grid(model, seqs, max_past=1, max_future=2, spacing_s=1.0, per_sequence=True)
     assert set(grid) == {(p, f) for p in range(2) for f in range(3)}
     for (p, f), got in grid.items():
-        want, want_preds = evaluate_model(model, seqs, p, f, spacing_s=1.0)
+        want, want_preds = evaluate_model(model, seqs, p, f, spacing_s=1.0, per_sequence=True)
+        assert list(got["per_sequence"]) == list(want["per_sequence"]) == [seqs[0].name]
+        np.testing.assert_allclose(got["per_sequence"][seqs[0].name], want["per_sequence"][seqs[0].name], atol=1e-6)
         assert got["samples"] == want["samples"] == len(preds[(p, f)]) > 5
         for a, b in zip(preds[(p, f)], want_preds):
             assert a.sample_id == b.sample_id
