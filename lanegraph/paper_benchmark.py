@@ -152,9 +152,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
                              streaming_frames=(1, 3, 5))["ms_per_output"]
             speed[name] = {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
-    validation = {name: list(_training_log(out / name / "log.jsonl")[1].items())[-1:] for name in trained}
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
-              "validation": {name: {"step": v[0][0], **v[0][1]} for name, v in validation.items() if v},
+              "validation": {name: _validation_summary(out / name, t["checkpoint"]) for name, t in trained.items()},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed)}
     _ablation_plot(evals, plot)
     _training_plot(out, tuple(trained), Path(plot).with_name("paper-training.png"))
@@ -264,6 +263,15 @@ def _training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
     return dict(sorted(loss.items())), dict(sorted(val.items()))
 
 
+def _validation_summary(run: Path, checkpoint: str) -> dict:
+    """A run's validation at its last step and the step of the checkpoint that is evaluated (the best by
+    validation M-F, the trainer's rule for every model)."""
+    val = _training_log(run / "log.jsonl")[1]
+    meta = json.loads(Path(checkpoint).read_text(encoding="utf-8")).get("metadata", {})
+    last = {"step": list(val)[-1], **list(val.values())[-1]} if val else None
+    return {"last": last, "evaluated_step": meta.get("step"), "evaluated_val": meta.get("val")}
+
+
 def _training_plot(out: Path, names: tuple[str, ...], path: Path) -> None:
     """Each model's training loss (running mean of 20 logged steps) and its validation M-F and C-F."""
     import matplotlib
@@ -346,11 +354,19 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         lines.append(f"| {key.split('(')[0]} | {key[key.index('(') + 1:-1]} | {parts} | {strict} |")
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
               "## Training (this CPU, 2 cores)", "", f"![training]({Path('img') / 'paper-training.png'})", "",
-              "| model | steps | time | validation at the last step: M-F / Detect / C-F (%) |", "|---|---|---|---|"]
+              "Validation: the first sequences of `synthetic:val` every `val_every` steps; the checkpoint evaluated "
+              "above is each run's best by validation M-F (the trainer's rule, the same for every model).", "",
+              "| model | steps | time | validation at the last step: M-F / Detect / C-F (%) | checkpoint evaluated: "
+              "step, its validation M-F / Detect / C-F (%) |", "|---|---|---|---|---|"]
+
+    def mdc(v):
+        return f"{100 * v['M-F']:.1f} / {100 * v['Detect']:.1f} / {100 * v['C-F']:.1f}" if v else "–"
+
     for name, t in trained.items():
-        v = result.get("validation", {}).get(name)
-        val = f"{100 * v['M-F']:.1f} / {100 * v['Detect']:.1f} / {100 * v['C-F']:.1f} (step {v['step']})" if v else "–"
-        lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min | {val} |")
+        v = result.get("validation", {}).get(name, {})
+        last = f"{mdc(v['last'])} (step {v['last']['step']})" if v.get("last") else "–"
+        best = f"step {v['evaluated_step']}: {mdc(v.get('evaluated_val'))}" if v.get("evaluated_step") else "–"
+        lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min | {last} | {best} |")
     sec = result["seconds"]
     lines += ["", f"The whole run: {sec['total'] / 3600:.2f} h — training {sec['train'] / 60:.1f} min (validation "
               f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
