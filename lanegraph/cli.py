@@ -230,11 +230,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from lanegraph.paper_benchmark import PaperSettings, run_paper_benchmark
 
         command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
-            f" --out {args.out}" if args.out else "") + (f" --markdown {args.markdown}" if args.markdown else "")
+            f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
+            f" --markdown {args.markdown}" if args.markdown else "")
         out = args.out or ("runs/paper-smoke" if args.smoke else "runs/paper")
+        record = args.record or (str(Path(out) / "record") if args.smoke else "results/paper")
         doc = args.markdown or ("runs/paper-smoke/results.md" if args.smoke else "docs/results.md")
         plot = str(Path(doc).parent / "img" / "ablation.png")
-        full = run_paper_benchmark(out, doc, plot, PaperSettings(smoke=args.smoke), progress=not args.json, command=command)
+        full = run_paper_benchmark(out, doc, plot, PaperSettings(smoke=args.smoke), progress=not args.json,
+                                   command=command, record_dir=record)
         result = {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in
                   ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")}, "seconds": full["seconds"]}
     elif args.what == "postmerge":
@@ -422,7 +425,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "postmerge: the single-frame model whose predictions are merged")
     bench.add_argument("--data", help="postmerge: validation data (default: synthetic:val)")
     bench.add_argument("--smoke", action="store_true", help="paper: the whole pipeline on tiny settings (minutes)")
-    bench.add_argument("--out", help="paper: run folder (default: runs/paper, or runs/paper-smoke)")
+    bench.add_argument("--out", help="paper: folder of the trainings in progress (default: runs/paper, or runs/paper-smoke)")
+    bench.add_argument("--record", help="paper: folder of the finished stages, read back on every run: the trained "
+                       "models, evaluations and timings (default: results/paper, committed; with --smoke OUT/record)")
     bench.add_argument("--repeats", type=int, default=15, help="model: timed runs per T (default: %(default)s)")
     bench.set_defaults(func=_cmd_bench)
 

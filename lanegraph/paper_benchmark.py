@@ -1,17 +1,21 @@
 """``lanegraph bench paper``: the paper's comparison, reproduced on the synthetic benchmark with one command.
 
-Stages, each resumable (a finished stage is read back, an interrupted training resumes exactly):
+Model by model — STSU, Ours, STETR — it trains, evaluates and times; then it writes the document.
+Every stage is resumable: a finished one is read back from the record (``results/paper``, committed, so
+a fresh clone goes on where the last run stopped), an interrupted training resumes exactly from its
+run folder (``runs/paper``).
 
-1. train STSU (one frame), STETR (three frames) and Ours (three frames within ±2 s; the same
-   checkpoint serves one frame) from scratch with fixed seeds — ``configs/paper-stsu.yaml``,
-   ``configs/paper-stetr.yaml`` and ``configs/synthetic.yaml``;
+1. train from scratch with fixed seeds: STSU (one frame), Ours (three frames within ±2 s; the same
+   checkpoint serves one frame), STETR (three frames) — ``configs/paper-stsu.yaml``,
+   ``configs/synthetic.yaml`` and ``configs/paper-stetr.yaml``; the checkpoint with the best
+   validation M-F goes into the record (weights only) with the training log and time;
 2. evaluate on ``synthetic:test`` (the first ``eval_limit`` sequences) at 2 s spacing: STSU(1),
-   PostMerge(3) on STSU's single-frame estimates, STETR(3), Ours(1), Ours(3), and Ours with
-   past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint ablation, in one pass:
-   :mod:`lanegraph.frame_ablation`);
-3. time every model (ms per output for T = 1, 3, 5; streaming for Ours);
+   PostMerge(3) on STSU's single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2}
+   frames (the one-checkpoint ablation, in one pass: :mod:`lanegraph.frame_ablation`; Ours(1) and
+   Ours(3) are two of its cells), STETR(3);
+3. time each model (ms per output for T = 1, 3, 5; streaming for Ours);
 4. write ``docs/results.md`` (the table of DESIGN §1 beside the paper's numbers, the checks of the
-   paper's claims, training times, speed) and ``docs/img/ablation.png``.
+   paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
 
 ``--smoke`` runs the same pipeline with tiny models, a few steps and one sequence: it checks that
 everything fits together, not what it measures. Test frames are rendered once and kept in memory
@@ -34,6 +38,12 @@ from lanegraph.lane_graph_dataset import cached_sequences
 
 REPO = Path(__file__).resolve().parent.parent
 CONFIGS = {"stsu": "configs/paper-stsu.yaml", "stetr": "configs/paper-stetr.yaml", "ours": "configs/synthetic.yaml"}
+# The order models are trained, evaluated and timed in, and each one's evaluations: (past, future, method);
+# "Ours(grid)" is the one-checkpoint ablation, past ∈ {0, 1, 2} × future ∈ {0, 1, 2} in one pass.
+MODELS = ("stsu", "ours", "stetr")
+EVALUATIONS = {"stsu": {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")},
+               "ours": {"Ours(grid)": (2, 2, "model")},
+               "stetr": {"STETR(3)": (1, 1, "model")}}
 # nuScenes, M-F / Detect / C-F in % (DESIGN §1).
 PAPER = {"STSU(1)": (56.7, 59.9, 55.2), "PostMerge(3)": (57.3, 59.9, 56.0), "STETR(3)": (57.2, 60.0, 61.2),
          "Ours(1)": (58.3, 60.0, 61.0), "Ours(3)": (58.8, 60.3, 61.3)}
@@ -58,30 +68,47 @@ class PaperSettings:
     smoke: bool = False
 
 
-def _train(name: str, out: Path, settings: PaperSettings, progress: bool) -> dict:
-    """Train (or resume, or read back) one model; returns its checkpoint path and training time."""
+def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress: bool) -> dict:
+    """Train (or resume, or read back) one model; returns its checkpoint in the record and training time.
+
+    Training runs in ``out/NAME`` (checkpoints with optimizer state, resumed exactly after an interruption);
+    when it is done, the evaluated checkpoint (best validation M-F) goes into the record without its
+    optimizer state, with the training log, and ``out/NAME`` is no longer needed.
+    """
+    from lanegraph.checkpoint import export_model_checkpoint
     from lanegraph.trainer import Trainer
 
+    trained_path = record / "training.json"
+    trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
+    if name in trained:
+        return trained[name] | {"checkpoint": str(record / trained[name]["checkpoint"])}
     run = out / name
     done = run / "done.json"
-    if done.exists():
-        return json.loads(done.read_text())
-    cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else [])
-    trainer = Trainer(cfg, run)
-    timing = run / "timing.json"
-    resumed = trainer.resume()
-    spent = json.loads(timing.read_text())["train_s"] if resumed and timing.exists() else 0.0
-    print(f"bench paper: training {name} from step {trainer.step} of {cfg.optim.steps}", file=sys.stderr)
-    chunk = max(cfg.checkpoint_every, 1)
-    while trainer.step < cfg.optim.steps:  # in chunks, so the time spent survives an interruption
-        t0 = time.time()
-        trainer.run(progress=progress, stop_after=chunk)
-        spent += time.time() - t0
-        atomic_write_text(timing, json.dumps({"train_s": spent, "step": trainer.step}) + "\n")
-    result = {"checkpoint": str(run / ("best.json" if (run / "best.json").exists() else "last.json")),
-              "train_s": round(spent, 1), "steps": cfg.optim.steps}
-    atomic_write_text(done, json.dumps(result) + "\n")
-    return result
+    if done.exists():  # trained by an earlier invocation that stopped before recording it
+        result = json.loads(done.read_text())
+    else:
+        cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else [])
+        trainer = Trainer(cfg, run)
+        timing = run / "timing.json"
+        resumed = trainer.resume()
+        spent = json.loads(timing.read_text())["train_s"] if resumed and timing.exists() else 0.0
+        print(f"bench paper: training {name} from step {trainer.step} of {cfg.optim.steps}", file=sys.stderr)
+        chunk = max(cfg.checkpoint_every, 1)
+        while trainer.step < cfg.optim.steps:  # in chunks, so the time spent survives an interruption
+            t0 = time.time()
+            trainer.run(progress=progress, stop_after=chunk)
+            spent += time.time() - t0
+            atomic_write_text(timing, json.dumps({"train_s": spent, "step": trainer.step}) + "\n")
+        result = {"checkpoint": str(run / ("best.json" if (run / "best.json").exists() else "last.json")),
+                  "train_s": round(spent, 1), "steps": cfg.optim.steps}
+        atomic_write_text(done, json.dumps(result) + "\n")
+    record.mkdir(parents=True, exist_ok=True)
+    export_model_checkpoint(result["checkpoint"], record / f"{name}.json")
+    atomic_write_text(record / f"{name}-log.jsonl", (run / "log.jsonl").read_text(encoding="utf-8"))
+    # The model's entry is written last: a record holds a model only once its files are all there.
+    trained[name] = {"checkpoint": f"{name}.json", "train_s": result["train_s"], "steps": result["steps"]}
+    atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
+    return trained[name] | {"checkpoint": str(record / f"{name}.json")}
 
 
 def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, method: str = "model") -> dict:
@@ -112,56 +139,69 @@ def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool
 
 def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
                         plot: str | Path = "docs/img/ablation.png", settings: PaperSettings = PaperSettings(),
-                        progress: bool = True, command: str = "lanegraph bench paper") -> dict:
-    from lanegraph.benchmarks import bench_model
+                        progress: bool = True, command: str = "lanegraph bench paper",
+                        record_dir: str | Path = "results/paper") -> dict:
+    """Every stage, model by model (train, evaluate, time), then the document.
+
+    ``record_dir`` keeps what each finished stage measured — the evaluated checkpoints (weights only), the
+    training logs and times, the evaluations and timings — and every stage found there is read back, so a
+    run goes on from wherever it stopped, in a fresh clone too once the record is committed. ``out_dir``
+    holds the training runs in progress (optimizer state; not committed).
+    """
     from lanegraph.synthetic_benchmark import benchmark_sequences
 
-    out = Path(out_dir)
+    out, record = Path(out_dir), Path(record_dir)
     out.mkdir(parents=True, exist_ok=True)
+    record.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
-    trained = {name: _train(name, out, settings, progress) for name in ("stsu", "stetr", "ours")}
     limit = 1 if settings.smoke else settings.eval_limit
-    seqs = cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
-    evals_path = out / "evaluations.json"
+    seqs = None  # test frames, rendered once on first need and kept in memory for every evaluation
+    evals_path, speed_path = record / "evaluations.json", record / "speed.json"
     evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
-    plan = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("stsu", 1, 1, "postmerge"),
-            "STETR(3)": ("stetr", 1, 1, "model")}
-    for key, (name, p, f, method) in plan.items():
-        if key in evals:
-            continue
-        print(f"bench paper: evaluating {key}", file=sys.stderr)
-        t0 = time.time()
-        evals[key] = _evaluate(trained[name]["checkpoint"], seqs, p, f, settings.spacing_s, method)
-        evals[key]["eval_s"] = round(time.time() - t0, 1)
-        atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
-    if not all(f"Ours(p{p},f{f})" in evals for p in range(3) for f in range(3)):
-        # The ablation in one pass: each frame's BEV map computed once for all nine windows.
-        print("bench paper: evaluating Ours with past 0-2 x future 0-2 frames", file=sys.stderr)
-        t0 = time.time()
-        grid = _evaluate_grid(trained["ours"]["checkpoint"], seqs, settings.spacing_s, progress)
-        for (p, f), e in grid.items():
-            evals[f"Ours(p{p},f{f})"] = e | {"eval_s_all_nine": round(time.time() - t0, 1)}
-        atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
-    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
-    speed_path = out / "speed.json"
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
-    for name in ("stsu", "stetr", "ours"):
-        if name not in speed:
+    trained = {}
+    for name in MODELS:
+        trained[name] = _train(name, out, record, settings, progress)
+        for key, (p, f, method) in EVALUATIONS[name].items():
+            if key in evals:
+                continue
+            seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
+            print(f"bench paper: evaluating {key}", file=sys.stderr)
             t0 = time.time()
-            ms = bench_model(trained[name]["checkpoint"], repeats=1 if settings.smoke else settings.speed_repeats,
-                             streaming_frames=(1, 3, 5))["ms_per_output"]
-            speed[name] = {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
+            if key == "Ours(grid)":  # the ablation in one pass: each frame's BEV map computed once for all nine windows
+                grid = _evaluate_grid(trained[name]["checkpoint"], seqs, settings.spacing_s, progress)
+                for (gp, gf), e in grid.items():
+                    evals[f"Ours(p{gp},f{gf})"] = e | {"eval_s_all_nine": round(time.time() - t0, 1)}
+                evals[key] = {"eval_s": round(time.time() - t0, 1)}
+            else:
+                evals[key] = _evaluate(trained[name]["checkpoint"], seqs, p, f, settings.spacing_s, method)
+                evals[key]["eval_s"] = round(time.time() - t0, 1)
+            atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
+        if name not in speed:
+            speed[name] = _speed(trained[name]["checkpoint"], settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
+    evals = {k: v for k, v in evals.items() if k != "Ours(grid)"}
+    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
-              "validation": {name: _validation_summary(out / name, t["checkpoint"]) for name, t in trained.items()},
+              "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t["checkpoint"])
+                             for name, t in trained.items()},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed)}
     _ablation_plot(evals, plot)
-    _training_plot(out, tuple(trained), Path(plot).with_name("paper-training.png"))
-    result["out_dir"] = str(out)
+    _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"))
+    result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
-    atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
+    atomic_write_text(record / "results.json", json.dumps(result, indent=1) + "\n")
     return result
+
+
+def _speed(checkpoint: str, settings: PaperSettings) -> dict:
+    from lanegraph.benchmarks import bench_model
+
+    t0 = time.time()
+    ms = bench_model(checkpoint, repeats=1 if settings.smoke else settings.speed_repeats,
+                     streaming_frames=(1, 3, 5))["ms_per_output"]
+    return {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
 
 
 def hand_written_part(text: str) -> str:
@@ -263,17 +303,18 @@ def _training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
     return dict(sorted(loss.items())), dict(sorted(val.items()))
 
 
-def _validation_summary(run: Path, checkpoint: str) -> dict:
-    """A run's validation at its last step and the step of the checkpoint that is evaluated (the best by
-    validation M-F, the trainer's rule for every model)."""
-    val = _training_log(run / "log.jsonl")[1]
+def _validation_summary(log: Path, checkpoint: str) -> dict:
+    """A run's validation (from its log.jsonl) at its last step and the step of the checkpoint that is
+    evaluated (the best by validation M-F, the trainer's rule for every model)."""
+    val = _training_log(log)[1]
     meta = json.loads(Path(checkpoint).read_text(encoding="utf-8")).get("metadata", {})
     last = {"step": list(val)[-1], **list(val.values())[-1]} if val else None
     return {"last": last, "evaluated_step": meta.get("step"), "evaluated_val": meta.get("val")}
 
 
-def _training_plot(out: Path, names: tuple[str, ...], path: Path) -> None:
-    """Each model's training loss (running mean of 20 logged steps) and its validation M-F and C-F."""
+def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
+    """Each model's training loss (running mean of 20 logged steps) and its validation M-F and C-F, from
+    the training logs in the record (``NAME-log.jsonl``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -281,7 +322,7 @@ def _training_plot(out: Path, names: tuple[str, ...], path: Path) -> None:
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.6), dpi=110)
     for k, name in enumerate(names):
-        loss, val = _training_log(out / name / "log.jsonl")
+        loss, val = _training_log(record / f"{name}-log.jsonl")
         color = f"C{k}"
         if loss:
             steps, values = np.array(list(loss)), np.array(list(loss.values()))
@@ -310,7 +351,10 @@ def _training_plot(out: Path, names: tuple[str, ...], path: Path) -> None:
 def results_markdown(result: dict, command: str, plot: Path) -> str:
     evals, speed, trained, s = result["evaluations"], result["speed"], result["trained"], result["settings"]
     lines = ["# The paper's comparison on the synthetic benchmark", "",
-             f"Command: `{command}` (all numbers also in `{result['out_dir']}/results.json`)." + (
+             f"Command: `{command}`. The evaluated models (weights only), their training logs and every "
+             f"measurement are in `{result['out_dir']}/` (all numbers in `results.json`); a run reads back every "
+             "stage found there, so the command goes on where it stopped, and "
+             f"`lanegraph eval --checkpoint {result['out_dir']}/ours.json --data synthetic:test` evaluates a model again." + (
                  " **Smoke run: tiny models and a few steps — these numbers check the pipeline, not the methods.**"
                  if s["smoke"] else ""), "",
              f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "

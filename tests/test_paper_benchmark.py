@@ -1,14 +1,18 @@
 """`lanegraph bench paper --smoke`: the whole comparison pipeline on tiny settings."""
 
 import json
+import shutil
 import subprocess
 import sys
 
 
 def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
+    from safetensors import safe_open
+
     doc = tmp_path / "docs" / "results.md"
-    cmd = [sys.executable, "-m", "lanegraph", "bench", "paper", "--smoke", "--out", str(tmp_path / "run"), "--markdown",
-           str(doc), "--json"]
+    record = tmp_path / "record"
+    cmd = [sys.executable, "-m", "lanegraph", "bench", "paper", "--smoke", "--out", str(tmp_path / "run"), "--record",
+           str(record), "--markdown", str(doc), "--json"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
     assert res.returncode == 0, res.stderr[-3000:]
     out = json.loads(res.stdout)
@@ -21,11 +25,35 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
     assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
     assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000 and "paper-training.png" in text
-    results = json.loads((tmp_path / "run" / "results.json").read_text())
+    results = json.loads((record / "results.json").read_text())
     assert len([k for k in results["evaluations"] if k.startswith("Ours(p")]) == 9
-    # Rerunning finds every stage done and rewrites the same document.
+    # The record holds each evaluated model without optimizer state, its log and its training time.
+    trained = json.loads((record / "training.json").read_text())
+    assert set(trained) == {"stsu", "stetr", "ours"} and all(t["train_s"] > 0 for t in trained.values())
+    for name in trained:
+        meta = json.loads((record / f"{name}.json").read_text())
+        assert meta["config"]["model"]["kind"] == name and (record / f"{name}-log.jsonl").stat().st_size > 0
+        with safe_open(record / f"{name}.safetensors", "pt") as f:
+            assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
+    # A fresh clone has the record but no run folder: every stage is read back, the same document rewritten.
+    shutil.rmtree(tmp_path / "run")
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0 and "training" not in res.stderr and "evaluating" not in res.stderr
+    assert doc.read_text() == text
+
+    # A record that lost STETR (a run stopped before it): STETR alone is trained, evaluated and timed.
+    for name, drop in (("training.json", "stetr"), ("evaluations.json", "STETR(3)"), ("speed.json", "stetr")):
+        kept = json.loads((record / name).read_text())
+        del kept[drop]
+        (record / name).write_text(json.dumps(kept))
+    shutil.rmtree(tmp_path / "run")
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "training stetr" in res.stderr and "training stsu" not in res.stderr and "training ours" not in res.stderr
+    assert [p.name for p in (tmp_path / "run").iterdir()] == ["stetr"]
+    again = json.loads(res.stdout)["evaluations"]
+    assert again["STSU(1)"] == out["evaluations"]["STSU(1)"] and again["Ours(3)"] == out["evaluations"]["Ours(3)"]
+    assert "stetr" in json.loads((record / "speed.json").read_text())
 
 
 def _fake_evaluations():
