@@ -174,9 +174,10 @@ def _weights(run_dir):
 def test_ddp_with_two_processes_makes_the_update_of_one_process_on_the_combined_batch(data, tmp_path):
     """torchrun with 2 CPU processes (gloo), batch 1 each == 1 process, batch 2.
 
-    Normalisation without batch statistics (GroupNorm), no dropout, and deterministic kernels: an
-    untrained model's queries are near-identical, so float noise between a batch of 1 and of 2
-    would otherwise flip Hungarian matches and the comparison would test that noise, not DDP.
+    Normalisation without batch statistics (GroupNorm), no dropout, deterministic kernels, and both
+    start from a model trained 30 steps: an untrained model's queries are near-identical, so the float
+    noise between a batch of 1 and of 2 (~1e-7) flips Hungarian matches between them (seen: two
+    queries trading targets in the first step), and the comparison would test that noise, not DDP.
     """
     import os
     import subprocess
@@ -187,6 +188,9 @@ def test_ddp_with_two_processes_makes_the_update_of_one_process_on_the_combined_
               "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
               "model.dropout=0.0", "model.neck_dropout=0.0", "model.norm=group", "model.backbone_norm=group", "optim.steps=2",
               "optim.centerline_loss_weight=1.0", "val_every=100", "log_every=1", "deterministic=true", "optim.amp=false"]
+    warm = Trainer(load_config(None, [*common, "optim.batch_size=2", "optim.steps=30"]), tmp_path / "warm")
+    warm.run(progress=False)
+    common += [f"optim.init_from={tmp_path / 'warm' / 'last.json'}"]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m",
                           "lanegraph", "train", "--out", str(tmp_path / "two"), "--quiet", *common, "optim.batch_size=1"],
@@ -197,17 +201,26 @@ def test_ddp_with_two_processes_makes_the_update_of_one_process_on_the_combined_
     assert one.returncode == 0, one.stderr[-3000:]
     a, b = _weights(tmp_path / "two"), _weights(tmp_path / "one")
     assert a.keys() == b.keys()
+    init = _weights(tmp_path / "warm")  # where both started
+    off, total, diff2, step2 = 0, 0, 0.0, 0.0
     for k in a:
-        x, y = a[k], b[k]
+        x, y, x0 = a[k].double(), b[k].double(), init[k].double()
         if k.endswith("in_proj_bias"):
             # The key bias cancels in the softmax: its gradient is zero up to rounding, which Adam's
             # first steps (update ≈ lr·sign(g)) blow up to ±lr. Compare the query and value parts.
             d = x.shape[0] // 3
-            x, y = torch.cat([x[:d], x[2 * d:]]), torch.cat([y[:d], y[2 * d:]])
-        torch.testing.assert_close(x, y, rtol=1e-4, atol=2e-6, msg=k)
+            x, y, x0 = (torch.cat([t[:d], t[2 * d:]]) for t in (x, y, x0))
+        off += int((~torch.isclose(x, y, rtol=1e-4, atol=2e-6)).sum())
+        total += x.numel()
+        diff2 += float(((x - y) ** 2).sum())
+        step2 += float(((y - x0) ** 2).sum())
+    # Equal up to rounding: a gradient summed in another order differs by ~1e-7, which Adam turns into
+    # a visible difference only where a gradient is as small as its eps (a handful of elements); a
+    # wrong reduction (no all-reduce, one process's counts) would move most weights by ~lr.
+    assert off <= max(5, total // 1000), f"{off} of {total} weights differ"
+    assert diff2 ** 0.5 <= 1e-2 * step2 ** 0.5, (diff2 ** 0.5, step2 ** 0.5)
     # The two steps changed the weights (the comparison is not between two untouched models).
-    init = Trainer(load_config(None, [*common, "optim.batch_size=2"]), tmp_path / "init").model.state_dict()
-    moved = sum(not torch.allclose(init[k[6:]], b[k]) for k in b if k[6:] in init)
+    moved = sum(not torch.allclose(init[k], b[k]) for k in b)
     assert moved > 10
     losses_two = _losses(tmp_path / "two")
     assert losses_two == pytest.approx(_losses(tmp_path / "one"), rel=1e-4)
