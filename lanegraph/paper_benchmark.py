@@ -3,7 +3,8 @@
 Model by model — STSU, Ours, STETR — it trains, evaluates and times; then it writes the document.
 Every stage is resumable: a finished one is read back from the record (``results/paper``, committed, so
 a fresh clone goes on where the last run stopped), an interrupted training resumes exactly from its
-run folder (``runs/paper``).
+run folder (``runs/paper``) or, where that is gone, from the copy the record keeps of it at every
+checkpoint (``results/paper/in-progress``: a run longer than one sitting goes on in a fresh clone).
 
 1. train from scratch with fixed seeds: STSU (one frame), Ours (three frames within ±2 s; the same
    checkpoint serves one frame), STETR (three frames) — ``configs/paper-stsu.yaml``,
@@ -25,6 +26,7 @@ for all evaluations.
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -41,6 +43,8 @@ CONFIGS = {"stsu": "configs/paper-stsu.yaml", "stetr": "configs/paper-stetr.yaml
 # The order models are trained, evaluated and timed in, and each one's evaluations: (past, future, method);
 # "Ours(grid)" is the one-checkpoint ablation, past ∈ {0, 1, 2} × future ∈ {0, 1, 2} in one pass.
 MODELS = ("stsu", "ours", "stetr")
+# The record's folder of trainings in progress (see keep_progress): what a fresh clone resumes from.
+IN_PROGRESS = "in-progress"
 EVALUATIONS = {"stsu": {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")},
                "ours": {"Ours(grid)": (2, 2, "model")},
                "stetr": {"STETR(3)": (1, 1, "model")}}
@@ -82,12 +86,14 @@ def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress
     trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
     if name in trained:
         return trained[name] | {"checkpoint": str(record / trained[name]["checkpoint"])}
-    run = out / name
+    run, saved = out / name, record / IN_PROGRESS / name
     done = run / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
         result = json.loads(done.read_text())
     else:
         cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else [])
+        if restore_progress(saved, run):
+            print(f"bench paper: {name}: resuming from the record's training in progress ({saved})", file=sys.stderr)
         trainer = Trainer(cfg, run)
         timing = run / "timing.json"
         resumed = trainer.resume()
@@ -99,6 +105,8 @@ def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress
             trainer.run(progress=progress, stop_after=chunk)
             spent += time.time() - t0
             atomic_write_text(timing, json.dumps({"train_s": spent, "step": trainer.step}) + "\n")
+            if trainer.step < cfg.optim.steps:
+                keep_progress(run, saved)
         result = {"checkpoint": str(run / ("best.json" if (run / "best.json").exists() else "last.json")),
                   "train_s": round(spent, 1), "steps": cfg.optim.steps}
         atomic_write_text(done, json.dumps(result) + "\n")
@@ -108,7 +116,47 @@ def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress
     # The model's entry is written last: a record holds a model only once its files are all there.
     trained[name] = {"checkpoint": f"{name}.json", "train_s": result["train_s"], "steps": result["steps"]}
     atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
+    shutil.rmtree(saved, ignore_errors=True)
+    if saved.parent.exists() and not any(saved.parent.iterdir()):
+        saved.parent.rmdir()
     return trained[name] | {"checkpoint": str(record / f"{name}.json")}
+
+
+def keep_progress(run: Path, saved: Path) -> None:
+    """Copy a training in progress into the record (``saved``), to resume exactly elsewhere: the last
+    checkpoint with its optimizer state, the log and the time spent, and the best checkpoint so far
+    without optimizer state (it is only evaluated). Replaces an earlier copy as a whole."""
+    from lanegraph.checkpoint import export_model_checkpoint
+
+    tmp = saved.with_name(saved.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in ("last.json", "last.safetensors", "log.jsonl", "timing.json"):
+        shutil.copy2(run / f, tmp / f)
+    if (run / "best.json").exists():
+        export_model_checkpoint(run / "best.json", tmp / "best.json")
+    shutil.rmtree(saved, ignore_errors=True)
+    tmp.rename(saved)
+
+
+def restore_progress(saved: Path, run: Path) -> bool:
+    """Put a training in progress kept in the record back into its run folder, unless the run folder
+    is as far or further; returns whether it did."""
+    if not (saved / "last.json").exists():
+        return False
+
+    def step(folder: Path) -> int:
+        f = folder / "last.json"
+        return int(json.loads(f.read_text(encoding="utf-8"))["metadata"]["step"]) if f.exists() else -1
+
+    if step(run) >= step(saved):
+        return False
+    run.mkdir(parents=True, exist_ok=True)
+    for f in run.iterdir():  # the run folder's own files are of an earlier step: all replaced
+        f.unlink()
+    for f in saved.iterdir():
+        shutil.copy2(f, run / f.name)
+    return True
 
 
 def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, method: str = "model") -> dict:

@@ -27,6 +27,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000 and "paper-training.png" in text
     results = json.loads((record / "results.json").read_text())
     assert len([k for k in results["evaluations"] if k.startswith("Ours(p")]) == 9
+    assert not (record / "in-progress").exists()  # every training finished: no copy of one in progress is kept
     # The record holds each evaluated model without optimizer state, its log and its training time.
     trained = json.loads((record / "training.json").read_text())
     assert set(trained) == {"stsu", "stetr", "ours"} and all(t["train_s"] > 0 for t in trained.values())
@@ -102,3 +103,32 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
     assert hand_written_part(text) == "" and HAND_WRITTEN not in text
     prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
     assert hand_written_part(text + "\n" + prose) == "\n" + prose
+
+
+def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder(tiny_dataset, tmp_path):
+    from safetensors import safe_open
+
+    from lanegraph.config import load_config
+    from lanegraph.paper_benchmark import keep_progress, restore_progress
+    from lanegraph.trainer import Trainer
+
+    overrides = [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", "data.val_limit=1", "model.image_width=160",
+                 "model.image_height=96", "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1",
+                 "model.n_decoder=1", "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0",
+                 "model.bev_downsample=2", "optim.steps=4", "optim.batch_size=1", "checkpoint_every=2", "val_every=2"]
+    run, saved = tmp_path / "run", tmp_path / "record" / "in-progress" / "ours"
+    first = Trainer(load_config(None, overrides), run)
+    first.run(progress=False, stop_after=2)
+    (run / "timing.json").write_text(json.dumps({"train_s": 12.5, "step": 2}))
+    keep_progress(run, saved)
+    assert sorted(p.name for p in saved.iterdir()) == ["best.json", "best.safetensors", "last.json", "last.safetensors",
+                                                        "log.jsonl", "timing.json"]
+    with safe_open(saved / "best.safetensors", "pt") as f:  # the best checkpoint is kept without optimizer state
+        assert all(k.startswith("model/") for k in f.keys())
+    assert not restore_progress(saved, run)  # the run folder is as far: left alone
+    fresh = tmp_path / "fresh-clone" / "ours"
+    assert restore_progress(saved, fresh)
+    again = Trainer(load_config(None, overrides), fresh)
+    assert again.resume() and again.step == 2
+    assert json.loads((fresh / "timing.json").read_text())["train_s"] == 12.5
+    assert not restore_progress(tmp_path / "nothing-kept", tmp_path / "other")
