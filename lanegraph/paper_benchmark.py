@@ -8,8 +8,9 @@ checkpoint (``results/paper/in-progress``: a run longer than one sitting goes on
 
 1. train from scratch with fixed seeds: STSU (one frame), Ours (three frames within ±2 s; the same
    checkpoint serves one frame), STETR (three frames) — ``configs/paper-stsu.yaml``,
-   ``configs/synthetic.yaml`` and ``configs/paper-stetr.yaml``; the checkpoint with the best
-   validation M-F goes into the record (weights only) with the training log and time;
+   ``configs/synthetic.yaml`` and ``configs/paper-stetr.yaml``, each for :data:`PAPER_OVERRIDES`' 2,000
+   steps; the checkpoint with the best validation M-F goes into the record (weights only) with the
+   training log and time (a record or run folder of another schedule is refused, not mixed in);
 2. evaluate on ``synthetic:test`` (the first ``eval_limit`` sequences) at 2 s spacing: STSU(1),
    PostMerge(3) on STSU's single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2}
    frames (the one-checkpoint ablation, in one pass: :mod:`lanegraph.frame_ablation`; Ours(1) and
@@ -36,6 +37,7 @@ import numpy as np
 
 from lanegraph.atomic_files import atomic_write_text
 from lanegraph.config import load_config
+from lanegraph.errors import InputError
 from lanegraph.lane_graph_dataset import cached_sequences
 
 REPO = Path(__file__).resolve().parent.parent
@@ -56,6 +58,9 @@ SMOKE_OVERRIDES = ["model.image_width=160", "model.image_height=96", "model.d_mo
                    "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
                    "model.weights=none", "model.backbone=resnet18", "optim.steps=2", "optim.warmup_steps=0",
                    "data.train_limit=2", "data.val_limit=1", "val_every=1000", "checkpoint_every=1"]
+# The full run's schedule, the same for every model: 2,000 steps validated every 500. At the configs' 3,000
+# steps the stages measured on this 2-core CPU added up to 4.2-4.3 h, over the issue's 4-hour budget.
+PAPER_OVERRIDES = ["optim.steps=2000", "val_every=500"]
 
 
 # What follows this line in docs/results.md is prose written from the measurements (why a claim fails);
@@ -82,16 +87,19 @@ def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress
     from lanegraph.checkpoint import export_model_checkpoint
     from lanegraph.trainer import Trainer
 
+    cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else PAPER_OVERRIDES)
     trained_path = record / "training.json"
     trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
     if name in trained:
+        _same_schedule(trained[name]["steps"], cfg.optim.steps, trained_path, name,
+                       "move the record aside or give --record an empty folder")
         return trained[name] | {"checkpoint": str(record / trained[name]["checkpoint"])}
     run, saved = out / name, record / IN_PROGRESS / name
     done = run / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
         result = json.loads(done.read_text())
+        _same_schedule(result["steps"], cfg.optim.steps, done, name, f"delete {run} or give another --out")
     else:
-        cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else [])
         if restore_progress(saved, run):
             print(f"bench paper: {name}: resuming from the record's training in progress ({saved})", file=sys.stderr)
         trainer = Trainer(cfg, run)
@@ -120,6 +128,12 @@ def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress
     if saved.parent.exists() and not any(saved.parent.iterdir()):
         saved.parent.rmdir()
     return trained[name] | {"checkpoint": str(record / f"{name}.json")}
+
+
+def _same_schedule(steps: int, wanted: int, source: Path, name: str, remedy: str) -> None:
+    """Refuse a model trained on another schedule than this run's: its numbers would not be comparable."""
+    if int(steps) != wanted:
+        raise InputError(f"{source}: {name} was trained {steps} steps, this run trains {wanted}: {remedy}")
 
 
 def keep_progress(run: Path, saved: Path) -> None:

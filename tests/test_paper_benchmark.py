@@ -132,3 +132,33 @@ def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder
     assert again.resume() and again.step == 2
     assert json.loads((fresh / "timing.json").read_text())["train_s"] == 12.5
     assert not restore_progress(tmp_path / "nothing-kept", tmp_path / "other")
+
+
+def test_a_model_trained_on_another_schedule_is_refused_not_mixed_in(tmp_path):
+    """A record (or a finished run folder) from another number of steps: one line naming the file, nothing run."""
+    record, out = tmp_path / "record", tmp_path / "run"
+    record.mkdir()
+    (record / "training.json").write_text(json.dumps({"stsu": {"checkpoint": "stsu.json", "train_s": 9.0, "steps": 5}}))
+    cmd = [sys.executable, "-m", "lanegraph", "bench", "paper", "--smoke", "--out", str(out), "--record", str(record),
+           "--markdown", str(tmp_path / "results.md"), "--json"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and res.stdout == ""
+    assert res.stderr.strip().count("\n") == 0 and "training.json: stsu was trained 5 steps, this run trains 2" in res.stderr
+    assert not (out / "stsu").exists() and not (tmp_path / "results.md").exists()
+
+    (record / "training.json").unlink()
+    (out / "stsu").mkdir(parents=True)
+    (out / "stsu" / "done.json").write_text(json.dumps({"checkpoint": "x.json", "train_s": 9.0, "steps": 5}))
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and res.stderr.strip().count("\n") == 0
+    assert "done.json: stsu was trained 5 steps, this run trains 2" in res.stderr
+    assert not (record / "training.json").exists()
+
+
+def test_the_full_run_trains_every_model_on_one_schedule():
+    from lanegraph.config import load_config
+    from lanegraph.paper_benchmark import CONFIGS, PAPER_OVERRIDES, REPO
+
+    cfgs = {name: load_config(REPO / path, PAPER_OVERRIDES) for name, path in CONFIGS.items()}
+    assert {c.optim.steps for c in cfgs.values()} == {2000} and {c.val_every for c in cfgs.values()} == {500}
+    assert len({(c.optim.lr, c.optim.batch_size, c.optim.warmup_steps, c.seed) for c in cfgs.values()}) == 1
