@@ -227,7 +227,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         result = bench_model(args.checkpoint, repeats=args.repeats)
     elif args.what == "paper":
-        from lanegraph.paper_benchmark import PaperSettings, run_paper_benchmark
+        from lanegraph.paper_benchmark import METHODS, PaperSettings, run_paper_benchmark
 
         command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
             f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
@@ -238,8 +238,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         plot = str(Path(doc).parent / "img" / "ablation.png")
         full = run_paper_benchmark(out, doc, plot, PaperSettings(smoke=args.smoke), progress=not args.json,
                                    command=command, record_dir=record)
-        result = {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in
-                  ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")}, "seconds": full["seconds"]}
+        result = {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in METHODS},
+                  "seconds": full["seconds"]}
     elif args.what == "postmerge":
         from lanegraph.atomic_files import atomic_write_text
         from lanegraph.postmerge_tuning import tune_postmerge, tuning_markdown

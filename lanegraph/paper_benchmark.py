@@ -50,6 +50,13 @@ IN_PROGRESS = "in-progress"
 EVALUATIONS = {"stsu": {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")},
                "ours": {"Ours(grid)": (2, 2, "model")},
                "stetr": {"STETR(3)": (1, 1, "model")}}
+# The methods of the document's tables, in the paper's order.
+METHODS = ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")
+# The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
+ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "grid"),
+               ("corridor", lambda k: k["layout"] == "corridor"), ("roundabout", lambda k: k["layout"] == "roundabout"),
+               ("flat ground", lambda k: not k["rolling"]), ("rolling terrain", lambda k: k["rolling"]),
+               ("right-hand traffic", lambda k: not k["left_hand"]), ("left-hand traffic", lambda k: k["left_hand"]))
 # nuScenes, M-F / Detect / C-F in % (DESIGN §1).
 PAPER = {"STSU(1)": (56.7, 59.9, 55.2), "PostMerge(3)": (57.3, 59.9, 56.0), "STETR(3)": (57.2, 60.0, 61.2),
          "Ours(1)": (58.3, 60.0, 61.0), "Ours(3)": (58.8, 60.3, 61.3)}
@@ -210,7 +217,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     run goes on from wherever it stopped, in a fresh clone too once the record is committed. ``out_dir``
     holds the training runs in progress (optimizer state; not committed).
     """
-    from lanegraph.synthetic_benchmark import benchmark_sequences
+    from lanegraph.synthetic_benchmark import benchmark_sequences, road_kinds
 
     out, record = Path(out_dir), Path(record_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -247,7 +254,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t["checkpoint"])
                              for name, t in trained.items()},
-              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed)}
+              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed),
+              "road_kinds": road_kinds(settings.eval_split, limit)}
     _ablation_plot(evals, plot)
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"))
     result["out_dir"] = str(record)
@@ -323,6 +331,26 @@ def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
             rows.append({"a": a, "b": b, "metric": metric, "margin": margin, "difference": d, "bootstrap": boot})
         out.append({"claim": claim, "holds": holds, "numbers": numbers[claim], "comparisons": rows})
     return out
+
+
+def road_breakdown(evals: dict, kinds: dict[str, dict], metric: str) -> list[dict]:
+    """``metric`` of every method of :data:`METHODS` on each group of :data:`ROAD_GROUPS` that has test
+    sequences, from the evaluations' per-sequence counters: per group ``group``, ``sequences``, ``samples``
+    and ``values`` ({method: fraction}; a method without per-sequence counters is left out)."""
+    from lanegraph.stsu_metrics import summarize_counters
+
+    rows = []
+    for label, member in ROAD_GROUPS:
+        names = sorted(n for n, k in kinds.items() if member(k))
+        values, samples = {}, None
+        for key in METHODS:
+            per = evals[key].get("per_sequence", {})
+            if names and all(n in per for n in names):
+                m = summarize_counters(np.sum([per[n] for n in names], axis=0))
+                values[key], samples = m[metric], m["samples"]
+        if values:
+            rows.append({"group": label, "sequences": len(names), "samples": samples, "values": values})
+    return rows
 
 
 def _ablation_plot(evals: dict, path: str | Path) -> None:
@@ -424,7 +452,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
              f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (DESIGN §6). "
              "The paper's numbers are on nuScenes, for orientation only: the domains differ.", "",
              "| Method | Frames | M-F | Detect | C-F | paper M-F | paper Detect | paper C-F |", "|---|---|---|---|---|---|---|---|"]
-    for key in ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)"):
+    for key in METHODS:
         e, p = evals[key], PAPER[key]
         frames = key[key.index("(") + 1:-1]
         lines.append(f"| {key.split('(')[0]} | {frames} | {100 * e['M-F']:.2f} | {100 * e['Detect']:.2f} | "
@@ -453,11 +481,25 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
               "one-to-one variant (docs/metrics.md), in %:", "",
               "| Method | Frames | precision | recall | C-P | C-R | strict M-F | strict Detect | strict C-F |",
               "|---|---|---|---|---|---|---|---|---|"]
-    for key in ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)"):
+    for key in METHODS:
         e = evals[key]
         parts = " | ".join(f"{100 * e[k]:.2f}" if k in e else "–" for k in ("mean_precision", "mean_recall", "C-P", "C-R"))
         strict = " | ".join(f"{100 * e['strict'][k]:.2f}" for k in ("M-F", "Detect", "C-F"))
         lines.append(f"| {key.split('(')[0]} | {key[key.index('(') + 1:-1]} | {parts} | {strict} |")
+    if result.get("road_kinds"):
+        lines += ["", "## By kind of road", "",
+                  "Each method's numbers on the test sequences of each kind (sums of their per-sequence counters; "
+                  "`synthetic_benchmark.road_kinds`). Rolling terrain is where the flat-ground warp is off; a group "
+                  "of a few sequences is noisy.", ""]
+        for metric in ("M-F", "C-F"):
+            rows = road_breakdown(evals, result["road_kinds"], metric)
+            lines += [f"| {metric} (%) | sequences | samples | " + " | ".join(METHODS) + " |",
+                      "|---|---|---|" + "---|" * len(METHODS)]
+            for r in rows:
+                lines.append(f"| {r['group']} | {r['sequences']} | {r['samples']} | " + " | ".join(
+                    f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS) + " |")
+            lines.append("")
+        lines.pop()
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
               "## Training (this CPU, 2 cores)", "", f"![training]({Path('img') / 'paper-training.png'})", "",
               "Validation: the first sequences of `synthetic:val` every `val_every` steps; the checkpoint evaluated "

@@ -74,3 +74,15 @@ class LazySyntheticSequence:
 
 def benchmark_sequences(split: str, limit: int | None = None, config: SynthConfig = SynthConfig()) -> list[LazySyntheticSequence]:
     return [LazySyntheticSequence(s, config) for s in split_seeds(split, limit)]
+
+
+def road_kinds(split: str, limit: int | None = None, config: SynthConfig = SynthConfig()) -> dict[str, dict]:
+    """The kind of road each sequence of a split drives, by sequence name: ``layout`` (one of
+    :data:`~lanegraph.road_layouts.LAYOUTS`), ``left_hand`` (traffic side) and ``rolling`` (terrain with
+    slopes, where the flat-ground warp is off). Follows from the seeds alone: the sequences are built,
+    not rendered (about a second each)."""
+    out = {}
+    for seed in split_seeds(split, limit):
+        seq = SyntheticSequence(seed, config)
+        out[seq.name] = {"layout": seq.layout, "left_hand": seq.left_hand, "rolling": not seq.terrain.flat}
+    return out

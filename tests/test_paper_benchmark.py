@@ -162,3 +162,32 @@ def test_the_full_run_trains_every_model_on_one_schedule():
     cfgs = {name: load_config(REPO / path, PAPER_OVERRIDES) for name, path in CONFIGS.items()}
     assert {c.optim.steps for c in cfgs.values()} == {2000} and {c.val_every for c in cfgs.values()} == {500}
     assert len({(c.optim.lr, c.optim.batch_size, c.optim.warmup_steps, c.seed) for c in cfgs.values()}) == 1
+
+
+def test_road_breakdown_sums_the_sequences_of_each_kind():
+    from pathlib import Path
+
+    from lanegraph.paper_benchmark import results_markdown, road_breakdown
+    from lanegraph.stsu_metrics import summarize_counters
+
+    evals = _fake_evaluations()
+    kinds = {"seq0": {"layout": "grid", "left_hand": False, "rolling": True},
+             "seq1": {"layout": "grid", "left_hand": True, "rolling": False},
+             "seq2": {"layout": "roundabout", "left_hand": False, "rolling": False},
+             "seq3": {"layout": "roundabout", "left_hand": False, "rolling": False}}
+    rows = {r["group"]: r for r in road_breakdown(evals, kinds, "M-F")}
+    assert "corridor" not in rows  # no sequence of that kind: no row
+    assert rows["all"]["sequences"] == 4 and rows["all"]["samples"] == evals["STSU(1)"]["samples"]
+    for key in ("STSU(1)", "Ours(3)"):
+        assert abs(rows["all"]["values"][key] - evals[key]["M-F"]) < 1e-12
+        alone = summarize_counters(evals[key]["per_sequence"]["seq0"])["M-F"]
+        assert rows["rolling terrain"]["values"][key] == alone and rows["rolling terrain"]["sequences"] == 1
+    assert rows["city grid"]["sequences"] == 2 and rows["left-hand traffic"]["sequences"] == 1
+    # An evaluation without per-sequence counters is left out of the breakdown, not guessed.
+    del evals["STETR(3)"]["per_sequence"]
+    assert "STETR(3)" not in road_breakdown(evals, kinds, "C-F")[0]["values"]
+    result = {"evaluations": evals, "speed": {}, "trained": {}, "road_kinds": kinds,
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0}, "out_dir": "run",
+              "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
+    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
+    assert "## By kind of road" in text and "| rolling terrain | 1 |" in text and "| C-F (%) | sequences |" in text
