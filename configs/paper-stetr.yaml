@@ -1,5 +1,6 @@
 # STETR (three frames as one token sequence with temporal embeddings) for `lanegraph bench paper`: the same backbone, transformer and
 # schedule as Ours in configs/synthetic.yaml, so that the comparison is about how frames are used.
+# `lanegraph bench paper` trains every model 2,000 steps, validated every 500 (paper_benchmark.PAPER_OVERRIDES).
 model:
   kind: stetr
   backbone: mobilenet_v2

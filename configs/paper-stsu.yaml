@@ -1,5 +1,6 @@
 # STSU (one frame, image-plane features) for `lanegraph bench paper`: the same backbone, transformer and
 # schedule as Ours in configs/synthetic.yaml, so that the comparison is about how frames are used.
+# `lanegraph bench paper` trains every model 2,000 steps, validated every 500 (paper_benchmark.PAPER_OVERRIDES).
 model:
   kind: stsu
   backbone: mobilenet_v2
