@@ -80,7 +80,7 @@ class PaperSettings:
     eval_split: str = "test"
     eval_limit: int = 20
     spacing_s: float = 2.0
-    speed_repeats: int = 5
+    speed_repeats: int = 15
     smoke: bool = False
 
 
@@ -268,9 +268,11 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:
     from lanegraph.benchmarks import bench_model
 
+    # STSU sees the reference frame alone, whatever T is: timing it at T = 3 or 5 times the same pass again.
+    kind = json.loads(Path(checkpoint).read_text(encoding="utf-8"))["config"]["model"]["kind"]
     t0 = time.time()
-    ms = bench_model(checkpoint, repeats=1 if settings.smoke else settings.speed_repeats,
-                     streaming_frames=(1, 3, 5))["ms_per_output"]
+    ms = bench_model(checkpoint, frames=(1,) if kind == "stsu" else (1, 3, 5),
+                     repeats=1 if settings.smoke else settings.speed_repeats, streaming_frames=(1, 3, 5))["ms_per_output"]
     return {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
 
 
@@ -521,6 +523,10 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
               f"{sec['speed'] / 60:.1f} min; summed over its invocations, work redone after an interruption counted once "
               f"({'within' if sec['total'] <= 4 * 3600 else '**over**'} the 4-hour budget)."]
     lines += ["", "## Speed (ms per output, frames of 800×448, this CPU)", "",
+              f"Medians of {1 if s['smoke'] else s['speed_repeats']} outputs after a warm-up (`lanegraph.benchmarks.bench_model`). "
+              "`recompute` runs the model on all T frames for every output (the paper's way); `streaming` caches each "
+              "frame's work (Ours: one backbone pass and ground warp per new frame). STSU sees one frame and is timed "
+              "at T = 1 only.", "",
               "| model | way | T = 1 | T = 3 | T = 5 |", "|---|---|---|---|---|"]
     for name, entry in speed.items():
         ms = entry["ms_per_output"]

@@ -54,7 +54,10 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert [p.name for p in (tmp_path / "run").iterdir()] == ["stetr"]
     again = json.loads(res.stdout)["evaluations"]
     assert again["STSU(1)"] == out["evaluations"]["STSU(1)"] and again["Ours(3)"] == out["evaluations"]["Ours(3)"]
-    assert "stetr" in json.loads((record / "speed.json").read_text())
+    speed = json.loads((record / "speed.json").read_text())
+    assert "stetr" in speed and list(speed["stsu"]["ms_per_output"]) == ["recompute"]
+    assert list(speed["stsu"]["ms_per_output"]["recompute"]) == ["1"]  # one frame whatever T: timed once
+    assert list(speed["ours"]["ms_per_output"]["streaming"]) == ["1", "3", "5"]
 
 
 def _fake_evaluations():
@@ -95,7 +98,7 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
     assert stetr["difference"] < 0 and stetr["bootstrap"]["low"] <= stetr["difference"] <= stetr["bootstrap"]["high"]
     assert len(checks["in the ablation, adding future frames raises M-F"]["comparisons"]) == 6
     result = {"evaluations": evals, "speed": {}, "trained": {"stsu": {"steps": 1, "train_s": 60.0}},
-              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0}, "out_dir": "run",
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
               "seconds": {"total": 100.0, "train": 60.0, "evaluate": 30.0, "speed": 10.0}}
     text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
     assert "| STETR(3) > STSU(1) in C-F | **no** |" in text
@@ -187,7 +190,7 @@ def test_road_breakdown_sums_the_sequences_of_each_kind():
     del evals["STETR(3)"]["per_sequence"]
     assert "STETR(3)" not in road_breakdown(evals, kinds, "C-F")[0]["values"]
     result = {"evaluations": evals, "speed": {}, "trained": {}, "road_kinds": kinds,
-              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0}, "out_dir": "run",
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
               "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
     text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
     assert "## By kind of road" in text and "| rolling terrain | 1 |" in text and "| C-F (%) | sequences |" in text
