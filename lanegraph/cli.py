@@ -17,16 +17,15 @@ from lanegraph import __version__
 from lanegraph.errors import InputError
 
 
-
 def _cmd_demo(args: argparse.Namespace) -> int:
     if args.example:
-        from lanegraph.example_scene import write_example
+        from lanegraph.viz.example_scene import write_example
 
         for name, path in write_example(args.out).items():
             print(f"{name}: {path}", file=sys.stderr)
         return 0
     if args.video:
-        from lanegraph.demo import run_video_demo
+        from lanegraph.experiments.demo import run_video_demo
 
         result = run_video_demo(args.out, args.checkpoint, args.seed, args.duration, progress=not args.quiet)
         print(f"lanegraph demo --video: {result['frames']} frames streamed, {result['graphs']} lane graphs "
@@ -36,7 +35,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             print(f"  {name}: {result[name]}", file=sys.stderr)
         print(f"  input: {result['input']['video']} (+ poses.jsonl, camera.json)", file=sys.stderr)
         return 0
-    from lanegraph.demo import run_demo
+    from lanegraph.experiments.demo import run_demo
 
     result = run_demo(args.out, args.checkpoint, args.seed, args.duration, progress=not args.quiet)
     print(f"lanegraph demo: {result['samples']} keyframes of a fresh synthetic clip (seed {result['clip_seed']}) "
@@ -48,13 +47,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from lanegraph.synth_dataset import contact_sheet, generate_dataset
-    from lanegraph.synthetic_world import SynthConfig
+    from lanegraph.sim.dataset_writer import contact_sheet, generate_dataset
+    from lanegraph.sim.world import SynthConfig
 
     config = SynthConfig(width=args.width, height=args.height, duration_s=args.duration)
     world = None
     if args.map:
-        from lanegraph.map_import import given_world
+        from lanegraph.sim.map_import import given_world
 
         world = given_world(args.map, args.map_format)
         print(f"lanegraph synth: map {args.map}: {len(world.network.lanes)} lanes"
@@ -67,9 +66,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     print(f"lanegraph synth: wrote {sum(len(v) for v in splits.values())} sequences to {args.out} "
           f"({len(splits['train'])} train, {len(splits['val'])} val)", file=sys.stderr)
     if args.preview:
-        from lanegraph.sequence_format import DiskSequence
-
-        from lanegraph.synth_dataset import evenly_spaced_picks
+        from lanegraph.data.sequence_format import DiskSequence
+        from lanegraph.sim.dataset_writer import evenly_spaced_picks
 
         seqs = [DiskSequence(f"{args.out}/{n}") for v in splits.values() for n in v][:6]
         contact_sheet(evenly_spaced_picks(seqs), args.preview)
@@ -79,7 +77,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     from lanegraph.config import load_config
-    from lanegraph.trainer import Trainer
+    from lanegraph.training.trainer import Trainer
 
     cfg = load_config(args.config, args.overrides)
     trainer = Trainer(cfg, args.out)
@@ -105,9 +103,8 @@ def _print_metrics(result: dict) -> None:
 def _cmd_eval(args: argparse.Namespace) -> int:
     import json
 
-    from lanegraph.evaluation import evaluate_checkpoint
-
-    from lanegraph.prediction import PostMergeThresholds
+    from lanegraph.inference.evaluate import evaluate_checkpoint
+    from lanegraph.inference.predict import PostMergeThresholds
 
     thresholds = PostMergeThresholds(args.pm_prob, args.pm_direction, args.pm_distance)
     result = evaluate_checkpoint(args.checkpoint, args.data, args.split, args.past, args.future, args.spacing,
@@ -124,7 +121,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     import json
 
     if args.video:
-        from lanegraph.video_input import run_video_prediction
+        from lanegraph.inference.video import run_video_prediction
 
         if args.input or not (args.poses and args.camera):
             raise InputError("--video needs --poses and --camera (and no --input)")
@@ -139,7 +136,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         return 0
     if not args.input:
         raise InputError("give --input (a dataset, sequence or image folder) or --video with --poses and --camera")
-    from lanegraph.prediction import run_prediction
+    from lanegraph.inference.predict import run_prediction
 
     result = run_prediction(args.checkpoint, args.input, args.out, args.past, args.future, args.spacing, args.method,
                             args.every, args.max_pictures, args.split, progress=not args.quiet)
@@ -159,12 +156,12 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 def _cmd_prepare(args: argparse.Namespace) -> int:
     if args.dataset == "nuscenes":
-        from lanegraph.nuscenes_data import prepare_nuscenes
+        from lanegraph.data.nuscenes import prepare_nuscenes
 
         counts = prepare_nuscenes(args.root, args.out, args.version, args.split_file, not args.keyframes_only,
                                   args.limit, progress=not args.quiet)
     else:
-        from lanegraph.av2_dataset import prepare_av2
+        from lanegraph.data.av2_prepare import prepare_av2
 
         counts = prepare_av2(args.root, args.out, args.limit, progress=not args.quiet)
     for split, c in counts.items():
@@ -177,7 +174,7 @@ def _cmd_prepare(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     import json
 
-    from lanegraph.onnx_export import export_onnx, onnx_parity
+    from lanegraph.inference.onnx_export import export_onnx, onnx_parity
 
     files = export_onnx(args.checkpoint, args.out, args.frames)
     result = {"encoder": str(files["encoder"]), "aggregator": str(files["aggregator"]), "frames": args.frames}
@@ -196,8 +193,8 @@ def _cmd_export(args: argparse.Namespace) -> int:
 def _cmd_score(args: argparse.Namespace) -> int:
     import json
 
-    from lanegraph.lane_graph_files import read_lane_graphs
-    from lanegraph.stsu_metrics import score_graphs
+    from lanegraph.graph.files import read_lane_graphs
+    from lanegraph.metrics.score import score_graphs
 
     result = score_graphs(read_lane_graphs(args.gt), read_lane_graphs(args.pred), args.exist_thresh, args.assoc_thresh,
                           args.gt, args.pred)
@@ -214,20 +211,24 @@ def _cmd_score(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     import json
 
-    from lanegraph.benchmarks import bench_synth
+    from lanegraph.experiments.speed import bench_synth
 
     if args.what == "synth":
         result = bench_synth(args.sequences, args.frames, args.width, args.height)
     elif args.what == "score":
-        from lanegraph.benchmarks import bench_score
+        from lanegraph.experiments.speed import bench_score
 
         result = bench_score()
     elif args.what == "model":
-        from lanegraph.benchmarks import bench_model
+        from lanegraph.experiments.speed import bench_model
 
         result = bench_model(args.checkpoint, repeats=args.repeats)
     elif args.what == "paper":
-        from lanegraph.paper_benchmark import METHODS, PaperSettings, run_paper_benchmark
+        from lanegraph.experiments.paper_benchmark import (
+            METHODS,
+            PaperSettings,
+            run_paper_benchmark,
+        )
 
         command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
             f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
@@ -242,7 +243,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                   "seconds": full["seconds"]}
     elif args.what == "postmerge":
         from lanegraph.atomic_files import atomic_write_text
-        from lanegraph.postmerge_tuning import tune_postmerge, tuning_markdown
+        from lanegraph.experiments.postmerge_tuning import (
+            tune_postmerge,
+            tuning_markdown,
+        )
 
         if not args.checkpoint:
             raise InputError("bench postmerge: --checkpoint (a single-frame model) is required")
@@ -257,7 +261,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             atomic_write_text(args.markdown, tuning_markdown(result, command))
     elif args.what == "synth-stats":
         from lanegraph.atomic_files import atomic_write_text
-        from lanegraph.synthetic_stats import benchmark_stats, stats_markdown
+        from lanegraph.experiments.synthetic_stats import (
+            benchmark_stats,
+            stats_markdown,
+        )
 
         result = benchmark_stats(args.split, args.limit)
         if args.markdown:
@@ -265,8 +272,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             command += f" --markdown {args.markdown}" + (f" --sheet {args.sheet}" if args.sheet else "")
             atomic_write_text(args.markdown, stats_markdown(result, command))
         if args.sheet:
-            from lanegraph.synth_dataset import contact_sheet, diverse_picks
-            from lanegraph.synthetic_benchmark import benchmark_sequences
+            from lanegraph.data.synthetic_splits import benchmark_sequences
+            from lanegraph.sim.dataset_writer import contact_sheet, diverse_picks
 
             seqs = [s.built for s in benchmark_sequences(args.split, 20)]
             contact_sheet(diverse_picks(seqs), args.sheet, title=f"synthetic:{args.split}")
@@ -346,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--predictions", metavar="JSONL", help="also write the predictions")
     ev.add_argument("--method", choices=["model", "postmerge"], default="model",
                     help="model: all frames into the model; postmerge: each frame alone, graphs merged (default: %(default)s)")
-    from lanegraph.prediction import PostMergeThresholds
+    from lanegraph.inference.predict import PostMergeThresholds
 
     pm = PostMergeThresholds()
     ev.add_argument("--pm-prob", type=float, default=pm.prob, help="postmerge: existence threshold (default: %(default)s)")

@@ -10,8 +10,8 @@ TINY_MODEL = ["model.image_width=160", "model.image_height=96", "model.d_model=3
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory):
     """A §4.2 dataset of two short 160×96 synthetic sequences (one train, one val)."""
-    from lanegraph.synth_dataset import generate_dataset
-    from lanegraph.synthetic_world import SynthConfig
+    from lanegraph.sim.dataset_writer import generate_dataset
+    from lanegraph.sim.world import SynthConfig
 
     root = tmp_path_factory.mktemp("tiny_dataset")
     generate_dataset(root, 2, seed=40, config=SynthConfig(width=160, height=96, duration_s=3.0), val_fraction=0.5,
@@ -23,7 +23,7 @@ def tiny_dataset(tmp_path_factory):
 def tiny_checkpoint(tiny_dataset, tmp_path_factory):
     """A tiny Ours checkpoint trained for two steps (its outputs are not meaningful, its shapes are)."""
     from lanegraph.config import load_config
-    from lanegraph.trainer import Trainer
+    from lanegraph.training.trainer import Trainer
 
     out = tmp_path_factory.mktemp("tiny_run")
     cfg = load_config(None, [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", "data.val_limit=1", *TINY_MODEL,
@@ -36,7 +36,7 @@ def tiny_checkpoint(tiny_dataset, tmp_path_factory):
 def tiny_resample_checkpoint(tiny_dataset, tmp_path_factory):
     """Like tiny_checkpoint, with alignment=resample (what streaming and video prediction need)."""
     from lanegraph.config import load_config
-    from lanegraph.trainer import Trainer
+    from lanegraph.training.trainer import Trainer
 
     out = tmp_path_factory.mktemp("tiny_resample_run")
     cfg = load_config(None, [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", "data.val_limit=1", *TINY_MODEL,

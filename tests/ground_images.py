@@ -6,9 +6,9 @@ from typing import Callable
 
 import numpy as np
 
-from lanegraph.cam_ground import ego_from_cam_ground, pixels_to_ground
-from lanegraph.camera import Camera
-from lanegraph.transforms import compose, transform_points
+from lanegraph.geometry.cam_ground import ego_from_cam_ground, pixels_to_ground
+from lanegraph.geometry.camera import Camera
+from lanegraph.geometry.rigid_transform import compose, transform_points
 
 
 def render_ground(
@@ -28,8 +28,8 @@ def render_ground(
 
 def random_camera(rng: np.random.Generator, width: int = 320, height: int = 180) -> Camera:
     """A front camera with random height, pitch, roll, small yaw and mounting offset."""
-    from lanegraph.camera import EGO_FROM_OPENCV
-    from lanegraph.transforms import make_rigid, rotation_from_rpy
+    from lanegraph.geometry.camera import EGO_FROM_OPENCV
+    from lanegraph.geometry.rigid_transform import make_rigid, rotation_from_rpy
 
     f = rng.uniform(0.7, 1.2) * width
     K = np.array([[f, 0.0, width / 2 + rng.uniform(-10, 10)], [0.0, f * rng.uniform(0.98, 1.02), height / 2 + rng.uniform(-8, 8)], [0, 0, 1]])

@@ -38,7 +38,7 @@ def test_demo_runs_a_checkpoint_on_a_fresh_clip(tiny_checkpoint, tmp_path):
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["samples"] == 7 and 0 <= metrics["M-F"] <= 1 and metrics["frames"]["spacing_s"] == 1.0
     assert len(list((tmp_path / "pictures").glob("*.png"))) == 7 and (tmp_path / "demo.png").stat().st_size > 0
-    from lanegraph.lane_graph_files import read_lane_graphs
+    from lanegraph.graph.files import read_lane_graphs
 
     assert len(read_lane_graphs(tmp_path / "predictions.jsonl")) == len(read_lane_graphs(tmp_path / "ground_truth.jsonl")) == 7
     res = _run("demo", "--checkpoint", str(tmp_path / "none.json"), "--out", str(tmp_path / "x"))
@@ -56,7 +56,7 @@ def test_demo_video_streams_an_mp4_drive_and_writes_its_overlay(tiny_resample_ch
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == frames and cap.get(cv2.CAP_PROP_FPS) == 12.0
     cap = cv2.VideoCapture(str(tmp_path / "overlay.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == frames  # causal: a graph for every frame
-    from lanegraph.lane_graph_files import read_lane_graphs
+    from lanegraph.graph.files import read_lane_graphs
 
     assert len(read_lane_graphs(tmp_path / "predictions.jsonl")) == frames
     still = cv2.imread(str(tmp_path / "overlay.png"))

@@ -1,7 +1,8 @@
 import pytest
 
-from lanegraph.config import TrainConfig, build_model, config_from_dict, config_to_dict, load_config
+from lanegraph.config import TrainConfig, config_from_dict, config_to_dict, load_config
 from lanegraph.errors import InputError
+from lanegraph.models.build import build_model
 
 
 def test_defaults_round_trip_and_overrides(tmp_path):

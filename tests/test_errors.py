@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from lanegraph.cli import main
-from lanegraph.lane_graph import LaneGraph
-from lanegraph.lane_graph_files import write_lane_graphs
-from lanegraph.sequence_format import DiskSequence, read_dataset_index
+from lanegraph.data.sequence_format import DiskSequence, read_dataset_index
+from lanegraph.graph.files import write_lane_graphs
+from lanegraph.graph.lane_graph import LaneGraph
 
 
 @pytest.fixture(scope="module")

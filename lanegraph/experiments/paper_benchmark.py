@@ -1,0 +1,535 @@
+"""``lanegraph bench paper``: the paper's comparison, reproduced on the synthetic benchmark with one command.
+
+Model by model — STSU, Ours, STETR — it trains, evaluates and times; then it writes the document.
+Every stage is resumable: a finished one is read back from the record (``results/paper``, committed, so
+a fresh clone goes on where the last run stopped), an interrupted training resumes exactly from its
+run folder (``runs/paper``) or, where that is gone, from the copy the record keeps of it at every
+checkpoint (``results/paper/in-progress``: a run longer than one sitting goes on in a fresh clone).
+
+1. train from scratch with fixed seeds: STSU (one frame), Ours (three frames within ±2 s; the same
+   checkpoint serves one frame), STETR (three frames) — ``configs/paper-stsu.yaml``,
+   ``configs/synthetic.yaml`` and ``configs/paper-stetr.yaml``, each for :data:`PAPER_OVERRIDES`' 2,000
+   steps; the checkpoint with the best validation M-F goes into the record (weights only) with the
+   training log and time (a record or run folder of another schedule is refused, not mixed in);
+2. evaluate on ``synthetic:test`` (the first ``eval_limit`` sequences) at 2 s spacing: STSU(1),
+   PostMerge(3) on STSU's single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2}
+   frames (the one-checkpoint ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and
+   Ours(3) are two of its cells), STETR(3);
+3. time each model (ms per output for T = 1, 3, 5; streaming for Ours);
+4. write ``docs/results.md`` (the table of DESIGN §1 beside the paper's numbers, the checks of the
+   paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
+
+``--smoke`` runs the same pipeline with tiny models, a few steps and one sequence: it checks that
+everything fits together, not what it measures. Test frames are rendered once and kept in memory
+for all evaluations.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lanegraph.atomic_files import atomic_write_text
+from lanegraph.config import load_config
+from lanegraph.data.dataset import cached_sequences
+from lanegraph.errors import InputError
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIGS = {"stsu": "configs/paper-stsu.yaml", "stetr": "configs/paper-stetr.yaml", "ours": "configs/synthetic.yaml"}
+# The order models are trained, evaluated and timed in, and each one's evaluations: (past, future, method);
+# "Ours(grid)" is the one-checkpoint ablation, past ∈ {0, 1, 2} × future ∈ {0, 1, 2} in one pass.
+MODELS = ("stsu", "ours", "stetr")
+# The record's folder of trainings in progress (see keep_progress): what a fresh clone resumes from.
+IN_PROGRESS = "in-progress"
+EVALUATIONS = {"stsu": {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")},
+               "ours": {"Ours(grid)": (2, 2, "model")},
+               "stetr": {"STETR(3)": (1, 1, "model")}}
+# The methods of the document's tables, in the paper's order.
+METHODS = ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")
+# The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
+ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "grid"),
+               ("corridor", lambda k: k["layout"] == "corridor"), ("roundabout", lambda k: k["layout"] == "roundabout"),
+               ("flat ground", lambda k: not k["rolling"]), ("rolling terrain", lambda k: k["rolling"]),
+               ("right-hand traffic", lambda k: not k["left_hand"]), ("left-hand traffic", lambda k: k["left_hand"]))
+# nuScenes, M-F / Detect / C-F in % (DESIGN §1).
+PAPER = {"STSU(1)": (56.7, 59.9, 55.2), "PostMerge(3)": (57.3, 59.9, 56.0), "STETR(3)": (57.2, 60.0, 61.2),
+         "Ours(1)": (58.3, 60.0, 61.0), "Ours(3)": (58.8, 60.3, 61.3)}
+SMOKE_OVERRIDES = ["model.image_width=160", "model.image_height=96", "model.d_model=32", "model.n_heads=2",
+                   "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=1", "model.n_queries=8",
+                   "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
+                   "model.weights=none", "model.backbone=resnet18", "optim.steps=2", "optim.warmup_steps=0",
+                   "data.train_limit=2", "data.val_limit=1", "val_every=1000", "checkpoint_every=1"]
+# The full run's schedule, the same for every model: 2,000 steps validated every 500. At the configs' 3,000
+# steps the stages measured on this 2-core CPU added up to 4.2-4.3 h, over the issue's 4-hour budget.
+PAPER_OVERRIDES = ["optim.steps=2000", "val_every=500"]
+
+
+# What follows this line in docs/results.md is prose written from the measurements (why a claim fails);
+# regenerating the document keeps it.
+HAND_WRITTEN = "<!-- Written by hand below this line, from the measurements above; kept when the document is regenerated. -->"
+
+
+@dataclass(frozen=True)
+class PaperSettings:
+    eval_split: str = "test"
+    eval_limit: int = 20
+    spacing_s: float = 2.0
+    speed_repeats: int = 15
+    smoke: bool = False
+
+
+def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress: bool) -> dict:
+    """Train (or resume, or read back) one model; returns its checkpoint in the record and training time.
+
+    Training runs in ``out/NAME`` (checkpoints with optimizer state, resumed exactly after an interruption);
+    when it is done, the evaluated checkpoint (best validation M-F) goes into the record without its
+    optimizer state, with the training log, and ``out/NAME`` is no longer needed.
+    """
+    from lanegraph.training.checkpoint import export_model_checkpoint
+    from lanegraph.training.trainer import Trainer
+
+    cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else PAPER_OVERRIDES)
+    trained_path = record / "training.json"
+    trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
+    if name in trained:
+        _same_schedule(trained[name]["steps"], cfg.optim.steps, trained_path, name,
+                       "move the record aside or give --record an empty folder")
+        return trained[name] | {"checkpoint": str(record / trained[name]["checkpoint"])}
+    run, saved = out / name, record / IN_PROGRESS / name
+    done = run / "done.json"
+    if done.exists():  # trained by an earlier invocation that stopped before recording it
+        result = json.loads(done.read_text())
+        _same_schedule(result["steps"], cfg.optim.steps, done, name, f"delete {run} or give another --out")
+    else:
+        if restore_progress(saved, run):
+            print(f"bench paper: {name}: resuming from the record's training in progress ({saved})", file=sys.stderr)
+        trainer = Trainer(cfg, run)
+        timing = run / "timing.json"
+        resumed = trainer.resume()
+        spent = json.loads(timing.read_text())["train_s"] if resumed and timing.exists() else 0.0
+        print(f"bench paper: training {name} from step {trainer.step} of {cfg.optim.steps}", file=sys.stderr)
+        chunk = max(cfg.checkpoint_every, 1)
+        while trainer.step < cfg.optim.steps:  # in chunks, so the time spent survives an interruption
+            t0 = time.time()
+            trainer.run(progress=progress, stop_after=chunk)
+            spent += time.time() - t0
+            atomic_write_text(timing, json.dumps({"train_s": spent, "step": trainer.step}) + "\n")
+            if trainer.step < cfg.optim.steps:
+                keep_progress(run, saved)
+        result = {"checkpoint": str(run / ("best.json" if (run / "best.json").exists() else "last.json")),
+                  "train_s": round(spent, 1), "steps": cfg.optim.steps}
+        atomic_write_text(done, json.dumps(result) + "\n")
+    record.mkdir(parents=True, exist_ok=True)
+    export_model_checkpoint(result["checkpoint"], record / f"{name}.json")
+    atomic_write_text(record / f"{name}-log.jsonl", (run / "log.jsonl").read_text(encoding="utf-8"))
+    # The model's entry is written last: a record holds a model only once its files are all there.
+    trained[name] = {"checkpoint": f"{name}.json", "train_s": result["train_s"], "steps": result["steps"]}
+    atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
+    shutil.rmtree(saved, ignore_errors=True)
+    if saved.parent.exists() and not any(saved.parent.iterdir()):
+        saved.parent.rmdir()
+    return trained[name] | {"checkpoint": str(record / f"{name}.json")}
+
+
+def _same_schedule(steps: int, wanted: int, source: Path, name: str, remedy: str) -> None:
+    """Refuse a model trained on another schedule than this run's: its numbers would not be comparable."""
+    if int(steps) != wanted:
+        raise InputError(f"{source}: {name} was trained {steps} steps, this run trains {wanted}: {remedy}")
+
+
+def keep_progress(run: Path, saved: Path) -> None:
+    """Copy a training in progress into the record (``saved``), to resume exactly elsewhere: the last
+    checkpoint with its optimizer state, the log and the time spent, and the best checkpoint so far
+    without optimizer state (it is only evaluated). Replaces an earlier copy as a whole."""
+    from lanegraph.training.checkpoint import export_model_checkpoint
+
+    tmp = saved.with_name(saved.name + ".partial")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    for f in ("last.json", "last.safetensors", "log.jsonl", "timing.json"):
+        shutil.copy2(run / f, tmp / f)
+    if (run / "best.json").exists():
+        export_model_checkpoint(run / "best.json", tmp / "best.json")
+    shutil.rmtree(saved, ignore_errors=True)
+    tmp.rename(saved)
+
+
+def restore_progress(saved: Path, run: Path) -> bool:
+    """Put a training in progress kept in the record back into its run folder, unless the run folder
+    is as far or further; returns whether it did."""
+    if not (saved / "last.json").exists():
+        return False
+
+    def step(folder: Path) -> int:
+        f = folder / "last.json"
+        return int(json.loads(f.read_text(encoding="utf-8"))["metadata"]["step"]) if f.exists() else -1
+
+    if step(run) >= step(saved):
+        return False
+    run.mkdir(parents=True, exist_ok=True)
+    for f in run.iterdir():  # the run folder's own files are of an earlier step: all replaced
+        f.unlink()
+    for f in saved.iterdir():
+        shutil.copy2(f, run / f.name)
+    return True
+
+
+def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, method: str = "model") -> dict:
+    from lanegraph.inference.evaluate import evaluate_model
+    from lanegraph.training.checkpoint import load_model
+
+    model, _, _ = load_model(checkpoint)
+    m, _ = evaluate_model(model, seqs, past, future, spacing_s, method, per_sequence=True)
+    return _metrics(m)
+
+
+def _metrics(m: dict) -> dict:
+    """What the document shows of an evaluation: the three metrics, their parts, the strict variant, and
+    each sequence's counters (for the paired bootstrap)."""
+    return {k: m[k] for k in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R")} | {
+        "samples": m["samples"], "strict": {k: m["strict"][k] for k in ("M-F", "Detect", "C-F")},
+        "per_sequence": m["per_sequence"]}
+
+
+def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool) -> dict:
+    from lanegraph.experiments.frame_ablation import evaluate_frame_grid
+    from lanegraph.training.checkpoint import load_model
+
+    model, _, _ = load_model(checkpoint)
+    grid, _ = evaluate_frame_grid(model, seqs, 2, 2, spacing_s, progress, per_sequence=True)
+    return {w: _metrics(m) for w, m in grid.items()}
+
+
+def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
+                        plot: str | Path = "docs/img/ablation.png", settings: PaperSettings = PaperSettings(),
+                        progress: bool = True, command: str = "lanegraph bench paper",
+                        record_dir: str | Path = "results/paper") -> dict:
+    """Every stage, model by model (train, evaluate, time), then the document.
+
+    ``record_dir`` keeps what each finished stage measured — the evaluated checkpoints (weights only), the
+    training logs and times, the evaluations and timings — and every stage found there is read back, so a
+    run goes on from wherever it stopped, in a fresh clone too once the record is committed. ``out_dir``
+    holds the training runs in progress (optimizer state; not committed).
+    """
+    from lanegraph.data.synthetic_splits import benchmark_sequences, road_kinds
+
+    out, record = Path(out_dir), Path(record_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    record.mkdir(parents=True, exist_ok=True)
+    t_start = time.time()
+    limit = 1 if settings.smoke else settings.eval_limit
+    seqs = None  # test frames, rendered once on first need and kept in memory for every evaluation
+    evals_path, speed_path = record / "evaluations.json", record / "speed.json"
+    evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
+    speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
+    trained = {}
+    for name in MODELS:
+        trained[name] = _train(name, out, record, settings, progress)
+        for key, (p, f, method) in EVALUATIONS[name].items():
+            if key in evals:
+                continue
+            seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
+            print(f"bench paper: evaluating {key}", file=sys.stderr)
+            t0 = time.time()
+            if key == "Ours(grid)":  # the ablation in one pass: each frame's BEV map computed once for all nine windows
+                grid = _evaluate_grid(trained[name]["checkpoint"], seqs, settings.spacing_s, progress)
+                for (gp, gf), e in grid.items():
+                    evals[f"Ours(p{gp},f{gf})"] = e | {"eval_s_all_nine": round(time.time() - t0, 1)}
+                evals[key] = {"eval_s": round(time.time() - t0, 1)}
+            else:
+                evals[key] = _evaluate(trained[name]["checkpoint"], seqs, p, f, settings.spacing_s, method)
+                evals[key]["eval_s"] = round(time.time() - t0, 1)
+            atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
+        if name not in speed:
+            speed[name] = _speed(trained[name]["checkpoint"], settings)
+            atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
+    evals = {k: v for k, v in evals.items() if k != "Ours(grid)"}
+    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
+    result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
+              "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t["checkpoint"])
+                             for name, t in trained.items()},
+              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed),
+              "road_kinds": road_kinds(settings.eval_split, limit)}
+    _ablation_plot(evals, plot)
+    _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"))
+    result["out_dir"] = str(record)
+    old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
+    atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
+    atomic_write_text(record / "results.json", json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def _speed(checkpoint: str, settings: PaperSettings) -> dict:
+    from lanegraph.experiments.speed import bench_model
+
+    # STSU sees the reference frame alone, whatever T is: timing it at T = 3 or 5 times the same pass again.
+    kind = json.loads(Path(checkpoint).read_text(encoding="utf-8"))["config"]["model"]["kind"]
+    t0 = time.time()
+    ms = bench_model(checkpoint, frames=(1,) if kind == "stsu" else (1, 3, 5),
+                     repeats=1 if settings.smoke else settings.speed_repeats, streaming_frames=(1, 3, 5))["ms_per_output"]
+    return {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
+
+
+def hand_written_part(text: str) -> str:
+    """The hand-written tail of an existing results document (from :data:`HAND_WRITTEN` on), or ""."""
+    i = text.find(HAND_WRITTEN)
+    return "" if i < 0 else "\n" + text[i:]
+
+
+def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
+    """Time spent per stage, summed over every invocation (work lost to an interruption and redone is
+    counted once): training (validation included), evaluation (rendering the test frames included), speed."""
+    train = sum(t["train_s"] for t in trained.values())
+    grid = max((e.get("eval_s_all_nine", 0.0) for e in evals.values()), default=0.0)
+    evaluate = sum(e.get("eval_s", 0.0) for k, e in evals.items() if not k.startswith("Ours(p")) + grid
+    bench = sum(v["bench_s"] for v in speed.values())
+    return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
+            "total": round(train + evaluate + bench, 1)}
+
+
+# Each claim: the comparisons (a, b, metric, margin, strict) that must all hold: a − b > margin (strict) or ≥ margin.
+CLAIMS = [
+    ("Ours(3) > Ours(1) > STSU(1) in M-F", [("Ours(3)", "Ours(1)", "M-F", 0.0, True),
+                                            ("Ours(1)", "STSU(1)", "M-F", 0.0, True)]),
+    ("Ours(3) ≥ STSU(1) + 2 points in C-F", [("Ours(3)", "STSU(1)", "C-F", 0.02, False)]),
+    ("PostMerge(3) ≥ STSU(1) in M-F", [("PostMerge(3)", "STSU(1)", "M-F", 0.0, False)]),
+    ("STETR(3) > STSU(1) in C-F", [("STETR(3)", "STSU(1)", "C-F", 0.0, True)]),
+    ("in the ablation, adding future frames raises M-F",
+     [(f"Ours(p{p},f{f + 1})", f"Ours(p{p},f{f})", "M-F", 0.0, True) for p in range(3) for f in range(2)]),
+]
+
+
+def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
+    """The paper's findings checked: per claim ``claim``, ``holds``, ``numbers`` (text, %) and
+    ``comparisons`` — each a − b with its paired-bootstrap interval over the test sequences
+    (:func:`~lanegraph.metrics.bootstrap.paired_bootstrap`; None where an evaluation lacks per-sequence counters)."""
+    from lanegraph.metrics.bootstrap import paired_bootstrap
+
+    def v(key, metric):
+        return 100 * evals[key][metric]
+
+    numbers = {
+        CLAIMS[0][0]: f"{v('Ours(3)', 'M-F'):.2f} / {v('Ours(1)', 'M-F'):.2f} / {v('STSU(1)', 'M-F'):.2f}",
+        CLAIMS[1][0]: f"{v('Ours(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}",
+        CLAIMS[2][0]: f"{v('PostMerge(3)', 'M-F'):.2f} vs {v('STSU(1)', 'M-F'):.2f}",
+        CLAIMS[3][0]: f"{v('STETR(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}",
+        CLAIMS[4][0]: "M-F by past (rows) × future (columns): " + "; ".join(
+            " ".join(f"{v(f'Ours(p{p},f{f})', 'M-F'):.2f}" for f in range(3)) for p in range(3)),
+    }
+    out = []
+    for claim, comparisons in CLAIMS:
+        holds, rows = True, []
+        for a, b, metric, margin, strict in comparisons:
+            d = evals[a][metric] - evals[b][metric]
+            holds &= bool(d > margin if strict else d >= margin)
+            boot = (paired_bootstrap(evals[a]["per_sequence"], evals[b]["per_sequence"], metric, margin, resamples)
+                    if "per_sequence" in evals[a] and "per_sequence" in evals[b] else None)
+            rows.append({"a": a, "b": b, "metric": metric, "margin": margin, "difference": d, "bootstrap": boot})
+        out.append({"claim": claim, "holds": holds, "numbers": numbers[claim], "comparisons": rows})
+    return out
+
+
+def road_breakdown(evals: dict, kinds: dict[str, dict], metric: str) -> list[dict]:
+    """``metric`` of every method of :data:`METHODS` on each group of :data:`ROAD_GROUPS` that has test
+    sequences, from the evaluations' per-sequence counters: per group ``group``, ``sequences``, ``samples``
+    and ``values`` ({method: fraction}; a method without per-sequence counters is left out)."""
+    from lanegraph.metrics.stsu import summarize_counters
+
+    rows = []
+    for label, member in ROAD_GROUPS:
+        names = sorted(n for n, k in kinds.items() if member(k))
+        values, samples = {}, None
+        for key in METHODS:
+            per = evals[key].get("per_sequence", {})
+            if names and all(n in per for n in names):
+                m = summarize_counters(np.sum([per[n] for n in names], axis=0))
+                values[key], samples = m[metric], m["samples"]
+        if values:
+            rows.append({"group": label, "sequences": len(names), "samples": samples, "values": values})
+    return rows
+
+
+def _ablation_plot(evals: dict, path: str | Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), dpi=110)
+    for ax, metric in zip(axes, ("M-F", "Detect", "C-F")):
+        grid = np.array([[100 * evals[f"Ours(p{p},f{f})"][metric] for f in range(3)] for p in range(3)])
+        im = ax.imshow(grid, cmap="viridis", origin="upper")
+        for p in range(3):
+            for f in range(3):
+                ax.text(f, p, f"{grid[p, f]:.1f}", ha="center", va="center",
+                        color="w" if grid[p, f] < grid.mean() else "k", fontsize=9)
+        ax.set_xticks(range(3), [str(f) for f in range(3)])
+        ax.set_yticks(range(3), [str(p) for p in range(3)])
+        ax.set_xlabel("future frames")
+        ax.set_ylabel("past frames")
+        ax.set_title(f"Ours, one checkpoint: {metric} (%)", fontsize=9)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
+    """A run's log.jsonl → ({step: training loss}, {step: validation metrics}); a step logged twice (a chunk
+    redone after an interruption) keeps its last entry."""
+    loss, val = {}, {}
+    if path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            row = json.loads(line)
+            if "val" in row:
+                val[row["step"]] = row["val"]
+            elif "loss" in row:
+                loss[row["step"]] = row["loss"]
+    return dict(sorted(loss.items())), dict(sorted(val.items()))
+
+
+def _validation_summary(log: Path, checkpoint: str) -> dict:
+    """A run's validation (from its log.jsonl) at its last step and the step of the checkpoint that is
+    evaluated (the best by validation M-F, the trainer's rule for every model)."""
+    val = _training_log(log)[1]
+    meta = json.loads(Path(checkpoint).read_text(encoding="utf-8")).get("metadata", {})
+    last = {"step": list(val)[-1], **list(val.values())[-1]} if val else None
+    return {"last": last, "evaluated_step": meta.get("step"), "evaluated_val": meta.get("val")}
+
+
+def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
+    """Each model's training loss (running mean of 20 logged steps) and its validation M-F and C-F, from
+    the training logs in the record (``NAME-log.jsonl``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.6), dpi=110)
+    for k, name in enumerate(names):
+        loss, val = _training_log(record / f"{name}-log.jsonl")
+        color = f"C{k}"
+        if loss:
+            steps, values = np.array(list(loss)), np.array(list(loss.values()))
+            w = min(20, len(values))
+            left.plot(steps[w - 1:], np.convolve(values, np.ones(w) / w, mode="valid"), color=color, label=name)
+        if val:
+            steps = list(val)
+            right.plot(steps, [100 * v["M-F"] for v in val.values()], "o-", color=color, label=f"{name} M-F")
+            right.plot(steps, [100 * v["C-F"] for v in val.values()], "s--", color=color, label=f"{name} C-F")
+    left.set_xlabel("step")
+    left.set_ylabel("training loss (running mean)")
+    left.set_title("training loss", fontsize=9)
+    right.set_xlabel("step")
+    right.set_ylabel("%")
+    right.set_title("validation (first sequences of synthetic:val)", fontsize=9)
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+        if ax.has_data():
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def results_markdown(result: dict, command: str, plot: Path) -> str:
+    evals, speed, trained, s = result["evaluations"], result["speed"], result["trained"], result["settings"]
+    lines = ["# The paper's comparison on the synthetic benchmark", "",
+             f"Command: `{command}`. The evaluated models (weights only), their training logs and every "
+             f"measurement are in `{result['out_dir']}/` (all numbers in `results.json`); a run reads back every "
+             "stage found there, so the command goes on where it stopped, and "
+             f"`lanegraph eval --checkpoint {result['out_dir']}/ours.json --data synthetic:test` evaluates a model again." + (
+                 " **Smoke run: tiny models and a few steps — these numbers check the pipeline, not the methods.**"
+                 if s["smoke"] else ""), "",
+             f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "
+             f"(first {1 if s['smoke'] else s['eval_limit']} sequences, "
+             f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (DESIGN §6). "
+             "The paper's numbers are on nuScenes, for orientation only: the domains differ.", "",
+             "| Method | Frames | M-F | Detect | C-F | paper M-F | paper Detect | paper C-F |", "|---|---|---|---|---|---|---|---|"]
+    for key in METHODS:
+        e, p = evals[key], PAPER[key]
+        frames = key[key.index("(") + 1:-1]
+        lines.append(f"| {key.split('(')[0]} | {frames} | {100 * e['M-F']:.2f} | {100 * e['Detect']:.2f} | "
+                     f"{100 * e['C-F']:.2f} | {p[0]} | {p[1]} | {p[2]} |")
+    checks = paper_checks(evals)
+    lines += ["", "## The paper's findings, checked", "", "| claim | holds | numbers (%) |", "|---|---|---|"]
+    for c in checks:
+        lines.append(f"| {c['claim']} | {'yes' if c['holds'] else '**no**'} | {c['numbers']} |")
+    rows = [r for c in checks for r in c["comparisons"] if r["bootstrap"] is not None]
+    if rows:
+        n = rows[0]["bootstrap"]["sequences"]
+        lines += ["", f"How sure each comparison is: the difference (points) with its 95 % interval from a paired "
+                  f"bootstrap over the {n} test sequences (2,000 resamples; `lanegraph/paired_bootstrap.py`), and the "
+                  "share of resamples where the first method is ahead of the second by more than the margin. An "
+                  "interval that contains the margin means this test set does not settle the comparison.", "",
+                  "| comparison | metric | margin | difference | 95 % interval | ahead by the margin | settled |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in rows:
+            b = r["bootstrap"]
+            lo, hi, m = 100 * b["low"], 100 * b["high"], 100 * r["margin"]
+            settled = "yes, holds" if lo > m else ("yes, fails" if hi < m else "no")
+            lines.append(f"| {r['a']} − {r['b']} | {r['metric']} | {m:g} | {100 * r['difference']:+.2f} | "
+                         f"[{lo:+.2f}, {hi:+.2f}] | {100 * b['above_margin']:.0f} % | {settled} |")
+    lines += ["", "## Behind the numbers", "",
+              "M-F's precision and recall (means over the thresholds), C-F's precision and recall, and the strict "
+              "one-to-one variant (docs/metrics.md), in %:", "",
+              "| Method | Frames | precision | recall | C-P | C-R | strict M-F | strict Detect | strict C-F |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for key in METHODS:
+        e = evals[key]
+        parts = " | ".join(f"{100 * e[k]:.2f}" if k in e else "–" for k in ("mean_precision", "mean_recall", "C-P", "C-R"))
+        strict = " | ".join(f"{100 * e['strict'][k]:.2f}" for k in ("M-F", "Detect", "C-F"))
+        lines.append(f"| {key.split('(')[0]} | {key[key.index('(') + 1:-1]} | {parts} | {strict} |")
+    if result.get("road_kinds"):
+        lines += ["", "## By kind of road", "",
+                  "Each method's numbers on the test sequences of each kind (sums of their per-sequence counters; "
+                  "`synthetic_benchmark.road_kinds`). Rolling terrain is where the flat-ground warp is off; a group "
+                  "of a few sequences is noisy.", ""]
+        for metric in ("M-F", "C-F"):
+            rows = road_breakdown(evals, result["road_kinds"], metric)
+            lines += [f"| {metric} (%) | sequences | samples | " + " | ".join(METHODS) + " |",
+                      "|---|---|---|" + "---|" * len(METHODS)]
+            for r in rows:
+                lines.append(f"| {r['group']} | {r['sequences']} | {r['samples']} | " + " | ".join(
+                    f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS) + " |")
+            lines.append("")
+        lines.pop()
+    lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
+              "## Training (this CPU, 2 cores)", "", f"![training]({Path('img') / 'paper-training.png'})", "",
+              "Validation: the first sequences of `synthetic:val` every `val_every` steps; the checkpoint evaluated "
+              "above is each run's best by validation M-F (the trainer's rule, the same for every model).", "",
+              "| model | steps | time | validation at the last step: M-F / Detect / C-F (%) | checkpoint evaluated: "
+              "step, its validation M-F / Detect / C-F (%) |", "|---|---|---|---|---|"]
+
+    def mdc(v):
+        return f"{100 * v['M-F']:.1f} / {100 * v['Detect']:.1f} / {100 * v['C-F']:.1f}" if v else "–"
+
+    for name, t in trained.items():
+        v = result.get("validation", {}).get(name, {})
+        last = f"{mdc(v['last'])} (step {v['last']['step']})" if v.get("last") else "–"
+        best = f"step {v['evaluated_step']}: {mdc(v.get('evaluated_val'))}" if v.get("evaluated_step") else "–"
+        lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min | {last} | {best} |")
+    sec = result["seconds"]
+    lines += ["", f"The whole run: {sec['total'] / 3600:.2f} h — training {sec['train'] / 60:.1f} min (validation "
+              f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
+              f"{sec['speed'] / 60:.1f} min; summed over its invocations, work redone after an interruption counted once "
+              f"({'within' if sec['total'] <= 4 * 3600 else '**over**'} the 4-hour budget)."]
+    lines += ["", "## Speed (ms per output, frames of 800×448, this CPU)", "",
+              f"Medians of {1 if s['smoke'] else s['speed_repeats']} outputs after a warm-up (`lanegraph.experiments.speed.bench_model`). "
+              "`recompute` runs the model on all T frames for every output (the paper's way); `streaming` caches each "
+              "frame's work (Ours: one backbone pass and ground warp per new frame). STSU sees one frame and is timed "
+              "at T = 1 only.", "",
+              "| model | way | T = 1 | T = 3 | T = 5 |", "|---|---|---|---|---|"]
+    for name, entry in speed.items():
+        ms = entry["ms_per_output"]
+        for way, row in ms.items():
+            lines.append(f"| {name} | {way} | " + " | ".join(str(row.get(k, "–")) for k in ("1", "3", "5")) + " |")
+    return "\n".join(lines) + "\n"

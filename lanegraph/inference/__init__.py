@@ -1,0 +1,1 @@
+"""Inference: prediction over a dataset, evaluation, streaming, video input, ONNX export."""

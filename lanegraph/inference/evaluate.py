@@ -1,0 +1,72 @@
+"""``lanegraph eval``: a checkpoint on a dataset split, at fixed frame spacing → predictions and metrics."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import torch
+
+from lanegraph.data.dataset import (
+    FrameSampling,
+    LaneGraphDataset,
+    cached_sequences,
+    collate_samples,
+    open_sequences,
+    sample_truth,
+)
+from lanegraph.errors import InputError
+from lanegraph.graph.files import write_lane_graphs
+from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.inference.predict import (
+    PostMergeThresholds,
+    predict_postmerge,
+    predict_sample,
+)
+from lanegraph.metrics.score import score_graphs
+from lanegraph.training.checkpoint import load_model
+
+
+@torch.no_grad()
+def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", past: int = 1, future: int = 1,
+                        spacing_s: float = 2.0, limit: int | None = None, predictions_out: str | Path | None = None,
+                        progress: bool = True, method: str = "model",
+                        postmerge_thresholds: PostMergeThresholds = PostMergeThresholds()) -> dict:
+    """Predict every labelled frame of ``data`` (a §4.2 folder or ``synthetic:<split>``) and score it.
+
+    Frames are taken ``spacing_s`` apart (``past`` before, ``future`` after the reference); requested
+    frames outside a sequence are left out. ``method`` "model" gives them all to the model;
+    "postmerge" predicts each frame alone and merges the graphs (the paper's PostMerge baseline, for
+    single-frame models). Predictions (every query, every pair) go to ``predictions_out`` as JSON
+    Lines when given.
+    """
+    model, _, _ = load_model(checkpoint)
+    seqs = cached_sequences(open_sequences(data, split, limit))  # each frame read or rendered once
+    result, preds = evaluate_model(model, seqs, past, future, spacing_s, method, postmerge_thresholds, progress)
+    if predictions_out is not None:
+        write_lane_graphs(predictions_out, preds)
+    result.update({"frames": {"past": past, "future": future, "spacing_s": spacing_s}, "data": data, "split": split,
+                   "method": method})
+    return result
+
+
+@torch.no_grad()
+def evaluate_model(model: torch.nn.Module, sequences: list, past: int = 1, future: int = 1, spacing_s: float = 2.0,
+                   method: str = "model", postmerge_thresholds: PostMergeThresholds = PostMergeThresholds(),
+                   progress: bool = False, per_sequence: bool = False) -> tuple[dict, list[LaneGraph]]:
+    """Every labelled frame of ``sequences`` predicted (by the model or by PostMerge) and scored:
+    (STSU's metrics with the strict variant — and each sequence's counters with ``per_sequence``, see
+    :func:`~lanegraph.metrics.score.score_graphs` —, the predictions)."""
+    from tqdm import tqdm
+
+    if method not in ("model", "postmerge"):
+        raise InputError(f"--method: expected model or postmerge, got {method!r}")
+    model.eval()
+    ds = LaneGraphDataset(sequences, FrameSampling(past, future, spacing_s=spacing_s))
+    preds, gts = [], []
+    for i in tqdm(range(len(ds)), desc="eval", disable=not progress, file=sys.stderr):
+        raw = ds[i]
+        s = collate_samples([raw])
+        preds.append(predict_sample(model, s) if method == "model" else predict_postmerge(model, s, postmerge_thresholds))
+        gts.append(sample_truth(raw))
+    return score_graphs(gts, preds, per_sequence=per_sequence), preds

@@ -1,0 +1,1 @@
+"""Training: Hungarian matching, the losses, the training loop, checkpoints."""

@@ -1,0 +1,335 @@
+"""The training loop behind ``lanegraph train``: linear, resumable exactly, logged as JSON Lines.
+
+Batches are drawn in a seeded, scene-grouped order (epoch e uses the permutation of (seed, e)),
+counted by samples consumed, so a resumed run sees exactly the batches an uninterrupted one would.
+Checkpoints (``last`` every ``checkpoint_every`` steps, ``best`` by validation M-F) hold the model,
+the optimizer state, the step and the torch RNG state.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1) the model is wrapped in DistributedDataParallel (NCCL on
+GPUs, gloo on CPUs); each of the W processes takes its ``batch_size`` share of a global batch of
+W × batch_size samples, and every loss term is normalised by its count over the whole global batch,
+so W processes make the update one process makes on the combined batch (exactly, when the
+normalisation layers do not use batch statistics: ``model.norm=group``). Process 0 validates, logs
+and writes checkpoints. ``optim.amp`` trains in mixed precision where the device has it natively
+(see :func:`mixed_precision_dtype`); losses are always computed in float32.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from lanegraph.config import TrainConfig, config_from_dict, config_to_dict
+from lanegraph.data.dataset import (
+    FrameSampling,
+    LaneGraphDataset,
+    SceneGroupedSampler,
+    collate_samples,
+    open_sequences,
+    sample_truth,
+)
+from lanegraph.errors import InputError
+from lanegraph.inference.predict import predict_sample
+from lanegraph.metrics.stsu import STSUMetrics
+from lanegraph.models.build import build_model
+from lanegraph.training.checkpoint import read_checkpoint, save_checkpoint
+from lanegraph.training.losses import LaneGraphLoss, weighted_total
+
+
+def _optimizer_tensors(opt: torch.optim.Optimizer) -> dict[str, torch.Tensor]:
+    out = {}
+    for i, state in opt.state_dict()["state"].items():
+        for k, v in state.items():
+            out[f"opt/{i}/{k}"] = v if isinstance(v, torch.Tensor) else torch.tensor(v)
+    return out
+
+
+def _restore_optimizer(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor]) -> None:
+    state: dict[int, dict] = {}
+    for key, v in tensors.items():
+        if key.startswith("extra/opt/"):
+            _, _, i, k = key.split("/", 3)
+            state.setdefault(int(i), {})[k] = v
+    sd = opt.state_dict()
+    sd["state"] = state
+    opt.load_state_dict(sd)
+
+
+def _init_distributed() -> tuple[int, int, int]:
+    """(world size, rank, local rank) from torchrun's environment; initialises the process group once."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 1, 0, 0
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return world, dist.get_rank(), int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def mixed_precision_dtype(device: torch.device) -> torch.dtype | None:
+    """The autocast dtype for ``device``: bfloat16 on GPUs that have it (float16, with loss scaling,
+    on older ones) and on CPUs with native bfloat16 (AVX512-BF16 / AMX, about 1.6× faster here);
+    None (float32) on other CPUs, where bfloat16 would be emulated and slower."""
+    if device.type == "cuda":
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    if device.type == "cpu":
+        try:
+            return torch.bfloat16 if torch.ops.mkldnn._is_mkldnn_bf16_supported() else None
+        except (AttributeError, RuntimeError):
+            return None
+    return None
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    out = {}
+    for k, v in batch.items():
+        if isinstance(v, torch.Tensor):
+            out[k] = v.to(device, non_blocking=True)
+        elif isinstance(v, list) and v and isinstance(v[0], torch.Tensor):
+            out[k] = [x.to(device, non_blocking=True) for x in v]
+        else:
+            out[k] = v
+    return out
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, device: str | None = None) -> None:
+        self.cfg, self.out = cfg, Path(out_dir)
+        self.world, self.rank, local_rank = _init_distributed()
+        if self.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+        if device is None:
+            device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        if cfg.deterministic:
+            # oneDNN picks convolution algorithms by batch size: the same sample then gives slightly
+            # different numbers in a batch of 1 and of 2 (enough to flip near-tied Hungarian matches).
+            torch.backends.mkldnn.enabled = False
+            torch.use_deterministic_algorithms(True, warn_only=True)
+            os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.manual_seed(cfg.seed)
+        d = cfg.data
+        self.train_set = LaneGraphDataset(open_sequences(d.train, "train", d.train_limit),
+                                          FrameSampling(d.past, d.future, window_s=d.window_s), seed=cfg.seed)
+        self.val_set = LaneGraphDataset(open_sequences(d.val, "val", d.val_limit),
+                                        FrameSampling(d.past, d.future, spacing_s=d.eval_spacing_s), seed=cfg.seed)
+        if not len(self.train_set):
+            raise InputError(f"data.train: {d.train} has no labelled frames")
+        self.model = build_model(cfg.model).to(self.device)
+        if cfg.optim.init_from:
+            self._init_from(cfg.optim.init_from)
+        self.net: torch.nn.Module = self.model  # what the training step calls (the DDP wrapper when distributed)
+        if self.world > 1:
+            from torch.nn.parallel import DistributedDataParallel
+
+            if self.device.type == "cuda":
+                self.model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(self.model)
+            # Not every output feeds every loss (the centerline head without its loss): let DDP skip them.
+            self.net = DistributedDataParallel(self.model, device_ids=[self.device.index] if self.device.type == "cuda"
+                                               else None, find_unused_parameters=True)
+            torch.manual_seed(cfg.seed + 1000 * self.rank)  # different dropout per process
+        o = cfg.optim
+        if o.schedule not in ("constant", "cosine"):
+            raise InputError(f"optim.schedule: expected constant or cosine, got {o.schedule!r}")
+        backbone = [p for n, p in self.model.named_parameters() if n.startswith("encoder.backbone.")]
+        ids = {id(p) for p in backbone}
+        rest = [p for p in self.model.parameters() if id(p) not in ids]
+        groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": backbone, "lr_scale": o.backbone_lr_scale}] if backbone else [])
+        self.opt = torch.optim.AdamW(groups, lr=o.lr, weight_decay=o.weight_decay)
+        self.amp_dtype = mixed_precision_dtype(self.device) if o.amp and not cfg.deterministic else None
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16 and self.device.type == "cuda")
+        self.criterion = LaneGraphLoss()
+        self.step = 0
+        self.best = -1.0
+        self._orders: dict[int, list[int]] = {}
+
+    # ----------------------------------------------------------------- data
+    def _order(self, epoch: int) -> list[int]:
+        if epoch not in self._orders:
+            sampler = SceneGroupedSampler(self.train_set, self.cfg.seed, self.cfg.data.scenes_at_once)
+            sampler.set_epoch(epoch)
+            self._orders = {epoch: list(sampler)}
+        return self._orders[epoch]
+
+    def _batch(self, step: int) -> dict:
+        """This process's share of the global batch of ``step`` (samples counted over all processes)."""
+        b, n = self.cfg.optim.batch_size, len(self.train_set)
+        first = (step * self.world + self.rank) * b
+        items = []
+        for c in range(first, first + b):
+            epoch, pos = divmod(c, n)
+            self.train_set.set_epoch(epoch)
+            items.append(self.train_set[self._order(epoch)[pos]])
+        return collate_samples(items)
+
+    # ---------------------------------------------------------------- steps
+    def learning_rate(self, step: int) -> float:
+        """The base learning rate at ``step`` (0-based): linear warm-up, then constant or cosine decay."""
+        o = self.cfg.optim
+        if step < o.warmup_steps:
+            return o.lr * (0.01 + 0.99 * step / o.warmup_steps)
+        if o.schedule == "cosine":
+            span = max(1, o.steps - o.warmup_steps)
+            progress = min(1.0, (step - o.warmup_steps) / span)
+            return o.lr * (0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * progress)))
+        return o.lr
+
+    def _normalised_terms(self, sums_and_counts: dict) -> dict:
+        """(sum, count) per term → sum / count over the global batch, scaled by W because DDP averages gradients."""
+        names = list(sums_and_counts)
+        counts = torch.stack([sums_and_counts[k][1].detach().float() for k in names])
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.all_reduce(counts)
+        return {k: (sums_and_counts[k][0] * self.world / counts[i] if counts[i] > 0 else sums_and_counts[k][0])
+                for i, k in enumerate(names)}
+
+    def train_step(self, batch: dict) -> dict:
+        self.net.train()
+        lr = self.learning_rate(self.step)
+        for group in self.opt.param_groups:
+            group["lr"] = lr * group["lr_scale"]
+        batch = _to_device(batch, self.device)
+        with torch.autocast(self.device.type, dtype=self.amp_dtype or torch.float32, enabled=self.amp_dtype is not None):
+            out = self.net(batch["images"], batch["K"], batch["cam_from_ref_ground"], batch["frame_mask"], ref=batch["ref"])
+        layers = [out] + (out["aux"] if self.cfg.optim.aux_loss else [])
+        terms = [self._normalised_terms(self.criterion.sums_and_counts(o, batch["control_points"], batch["adjacency"]))
+                 for o in layers]
+        loss = sum(weighted_total(t, self.cfg.optim.loss_weights) for t in terms)
+        extra = {}
+        if self.cfg.optim.centerline_loss_weight > 0 and "centerline_logits" in out:
+            from lanegraph.training.losses import centerline_loss
+
+            # A mean over the same number of cells per sample: equal shares average exactly across processes.
+            bev = centerline_loss(out["centerline_logits"].float(), batch["centerlines"], self.model.fov_grid)
+            loss = loss + self.cfg.optim.centerline_loss_weight * bev
+            extra["centerline"] = bev.detach()
+        self.opt.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.unscale_(self.opt)
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.optim.grad_clip)
+        self.scaler.step(self.opt)
+        self.scaler.update()
+        logged = {"loss": loss.detach(), **{k: v.detach() for k, v in terms[0].items()}, **extra}
+        values = torch.stack([v.float() for v in logged.values()])
+        if self.world > 1:  # log the global batch's values, not process 0's share
+            import torch.distributed as dist
+
+            dist.all_reduce(values)
+            values /= self.world
+        return {"loss": float(values[0]), "lr": lr, **{k: float(v) for k, v in zip(list(logged)[1:], values[1:].tolist())}}
+
+    @torch.no_grad()
+    def evaluate(self) -> dict:
+        self.model.eval()
+        metrics = STSUMetrics()
+        for i in range(len(self.val_set)):
+            raw = self.val_set[i]
+            metrics.update(predict_sample(self.model, _to_device(collate_samples([raw]), self.device)), sample_truth(raw))
+        return metrics.compute()
+
+    # ----------------------------------------------------------- checkpoints
+    def save(self, name: str, extra_meta: dict | None = None) -> None:
+        if self.rank != 0:
+            return
+        tensors = _optimizer_tensors(self.opt)
+        tensors["rng/torch"] = torch.get_rng_state()
+        save_checkpoint(self.out / name, self.model, self.cfg, {"step": self.step, "best_M-F": self.best, **(extra_meta or {})},
+                        tensors)
+
+    def resume(self) -> bool:
+        last = self.out / "last.json"
+        if not last.exists():
+            return False
+        meta, tensors = read_checkpoint(last)
+        # Compare with the defaults filled in, so a key added to the config since then is no difference.
+        if config_to_dict(config_from_dict(meta["config"], str(last))) != config_to_dict(self.cfg):
+            raise InputError(f"{last}: saved with a different config; resume with the same config or another --out")
+        self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model/")})
+        _restore_optimizer(self.opt, tensors)
+        if self.world == 1:  # other processes keep their own (seeded) dropout streams
+            torch.set_rng_state(tensors["extra/rng/torch"])
+        self.step = int(meta["metadata"]["step"])
+        self.best = float(meta["metadata"]["best_M-F"])
+        self._truncate_log()
+        return True
+
+    def _init_from(self, path: str) -> None:
+        """Model weights of another checkpoint of the same architecture (``optim.init_from``)."""
+        _, tensors = read_checkpoint(path)
+        state = {k[6:]: v for k, v in tensors.items() if k.startswith("model/")}
+        try:
+            self.model.load_state_dict(state)
+        except RuntimeError as e:
+            raise InputError(f"optim.init_from: {path}: weights do not fit the configured model "
+                             f"({str(e).splitlines()[0][:160]})") from None
+
+    def _truncate_log(self) -> None:
+        """Drop log lines of steps after the resumed checkpoint (a killed run logged them; they are redone)."""
+        path = self.out / "log.jsonl"
+        if self.rank != 0 or not path.exists():
+            return
+        from lanegraph.atomic_files import atomic_write_text
+
+        lines = path.read_text(encoding="utf-8").splitlines()
+        kept = []
+        for line in lines:
+            try:
+                if json.loads(line).get("step", 0) <= self.step:
+                    kept.append(line)
+            except json.JSONDecodeError:  # a line cut off by the kill
+                continue
+        if len(kept) != len(lines):
+            atomic_write_text(path, "".join(k + "\n" for k in kept))
+
+    def run(self, progress: bool = True, stop_after: int | None = None) -> dict:
+        """Train up to ``optim.steps`` (or ``stop_after`` more steps, saving ``last`` when stopping early)."""
+        from tqdm import tqdm
+
+        main = self.rank == 0
+        self._truncate_log()  # a run killed before its first checkpoint restarts at 0: its lines go
+        log = (self.out / "log.jsonl").open("a", encoding="utf-8") if main else None
+        cfg = self.cfg
+        bar = tqdm(total=cfg.optim.steps, initial=self.step, disable=not (progress and main), file=sys.stderr, desc="train")
+        t0 = time.time()
+        end = cfg.optim.steps if stop_after is None else min(cfg.optim.steps, self.step + stop_after)
+        try:
+            while self.step < end:
+                stats = self.train_step(self._batch(self.step))
+                self.step += 1
+                bar.update(1)
+                bar.set_postfix(loss=f"{stats['loss']:.3f}")
+                if main and (self.step % cfg.log_every == 0 or self.step == end):
+                    log.write(json.dumps({"step": self.step, "time_s": round(time.time() - t0, 2), **stats}) + "\n")
+                    log.flush()
+                if self.step % cfg.val_every == 0 or self.step == cfg.optim.steps:
+                    if main:
+                        result = self.evaluate()
+                        val = {k: result[k] for k in ("M-F", "Detect", "C-F")}
+                        log.write(json.dumps({"step": self.step, "val": val}) + "\n")
+                        log.flush()
+                        if result["M-F"] > self.best:
+                            self.best = result["M-F"]
+                            self.save("best", {"val": val})
+                    self._barrier()  # the others wait for process 0's validation
+                if self.step % cfg.checkpoint_every == 0 or self.step in (cfg.optim.steps, end):
+                    self.save("last")
+        finally:
+            bar.close()
+            if log is not None:
+                log.close()
+        return {"step": self.step, "best_M-F": self.best}
+
+    def _barrier(self) -> None:
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()

@@ -1,0 +1,1 @@
+"""Pictures: lane graphs in BEV, overlays in the camera image, prediction pictures, the built-in example scene."""

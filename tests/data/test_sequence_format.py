@@ -1,0 +1,90 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from lanegraph.data.sequence_format import DiskSequence, open_split, read_dataset_index
+from lanegraph.errors import InputError
+from lanegraph.sim.dataset_writer import generate_dataset
+from lanegraph.sim.world import SynthConfig
+
+
+@pytest.fixture()
+def seq_dir(tmp_path):
+    generate_dataset(tmp_path, 1, seed=2, config=SynthConfig(width=160, height=96, duration_s=1.0), progress=False)
+    return tmp_path / "synth000002"
+
+
+def _rewrite_frames(seq_dir, change):
+    lines = [json.loads(l) for l in (seq_dir / "frames.jsonl").read_text().splitlines()]
+    change(lines)
+    (seq_dir / "frames.jsonl").write_text("\n".join(json.dumps(l) for l in lines) + "\n")
+
+
+def test_round_trip(seq_dir):
+    seq = DiskSequence(seq_dir)
+    assert len(seq.frames) == 13 and seq.labelled_positions() == [0, 6, 12]
+    assert seq.image(3).shape == (96, 160, 3)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda l: l[3].update(timestamp_s=l[1]["timestamp_s"]), r"frames.jsonl:4: timestamp_s: .* not after"),
+        (lambda l: l[2].update(world_from_ego=(np.eye(4) * 2).tolist()), r"frames.jsonl:3: world_from_ego: not a rigid"),
+        (lambda l: l[0].pop("image"), r"frames.jsonl:1: missing field 'image'"),
+        (lambda l: l[0].update(index="zero"), r"frames.jsonl:1: index: expected int"),
+        (lambda l: l[0].update(image="../../etc/passwd"), r"image: must be a path inside"),
+    ],
+)
+def test_bad_frames_are_refused_naming_line_and_field(seq_dir, change, message):
+    _rewrite_frames(seq_dir, change)
+    with pytest.raises(InputError, match=message):
+        DiskSequence(seq_dir)
+
+
+def test_bad_camera_and_missing_files(seq_dir, tmp_path):
+    cam = json.loads((seq_dir / "camera.json").read_text())
+    cam["K"][0][0] = 0
+    (seq_dir / "camera.json").write_text(json.dumps(cam))
+    with pytest.raises(InputError, match="camera.json: K: focal lengths"):
+        DiskSequence(seq_dir)
+    with pytest.raises(InputError, match="sequence folder not found"):
+        DiskSequence(tmp_path / "nope")
+    (seq_dir / "camera.json").unlink()
+    with pytest.raises(InputError, match="camera.json: file not found"):
+        DiskSequence(seq_dir)
+
+
+def test_wrong_size_and_corrupt_images(seq_dir):
+    seq = DiskSequence(seq_dir)
+    cv2.imwrite(str(seq_dir / "images/000001.jpg"), np.zeros((10, 10, 3), np.uint8))
+    with pytest.raises(InputError, match="000001.jpg: image is 10x10 but camera.json says 160x96"):
+        seq.image(1)
+    (seq_dir / "images/000002.jpg").write_bytes(b"not a jpeg")
+    with pytest.raises(InputError, match="000002.jpg: not a readable image"):
+        seq.image(2)
+    (seq_dir / "images/000003.jpg").unlink()
+    with pytest.raises(InputError, match="000003.jpg: image file not found"):
+        seq.image(3)
+
+
+def test_dataset_index_errors(seq_dir):
+    root = seq_dir.parent
+    assert read_dataset_index(root).splits["train"] == ["synth000002"]
+    with pytest.raises(InputError, match="no split 'test'"):
+        open_split(root, "test")
+    (root / "dataset.json").write_text('{"format": "something/2"}')
+    with pytest.raises(InputError, match="format: expected 'lanegraph-sequences/1'"):
+        read_dataset_index(root)
+
+
+def test_label_with_a_foreign_sample_id_is_refused(seq_dir):
+    lines = (seq_dir / "labels.jsonl").read_text().splitlines()
+    d = json.loads(lines[0])
+    d["sample_id"] = "other/000000"
+    lines[0] = json.dumps(d)
+    (seq_dir / "labels.jsonl").write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match="labels.jsonl:1: sample_id"):
+        DiskSequence(seq_dir)

@@ -1,0 +1,201 @@
+"""`lanegraph bench paper --smoke`: the whole comparison pipeline on tiny settings."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+
+def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
+    from safetensors import safe_open
+
+    doc = tmp_path / "docs" / "results.md"
+    record = tmp_path / "record"
+    cmd = [sys.executable, "-m", "lanegraph", "bench", "paper", "--smoke", "--out", str(tmp_path / "run"), "--record",
+           str(record), "--markdown", str(doc), "--json"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout)
+    assert set(out["evaluations"]) == {"STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)"}
+    assert all(0 <= e["M-F"] <= 1 for e in out["evaluations"].values())
+    text = doc.read_text()
+    assert "| STSU | 1 |" in text and "| Ours | 3 |" in text and "Smoke run" in text and "adding future frames" in text
+    assert "Behind the numbers" in text and "| STETR | 3 |" in text
+    assert "The whole run:" in text and out["seconds"]["total"] >= out["seconds"]["train"] > 0
+    assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
+    assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
+    assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000 and "paper-training.png" in text
+    results = json.loads((record / "results.json").read_text())
+    assert len([k for k in results["evaluations"] if k.startswith("Ours(p")]) == 9
+    assert not (record / "in-progress").exists()  # every training finished: no copy of one in progress is kept
+    # The record holds each evaluated model without optimizer state, its log and its training time.
+    trained = json.loads((record / "training.json").read_text())
+    assert set(trained) == {"stsu", "stetr", "ours"} and all(t["train_s"] > 0 for t in trained.values())
+    for name in trained:
+        meta = json.loads((record / f"{name}.json").read_text())
+        assert meta["config"]["model"]["kind"] == name and (record / f"{name}-log.jsonl").stat().st_size > 0
+        with safe_open(record / f"{name}.safetensors", "pt") as f:
+            assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
+    # A fresh clone has the record but no run folder: every stage is read back, the same document rewritten.
+    shutil.rmtree(tmp_path / "run")
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "training" not in res.stderr and "evaluating" not in res.stderr
+    assert doc.read_text() == text
+
+    # A record that lost STETR (a run stopped before it): STETR alone is trained, evaluated and timed.
+    for name, drop in (("training.json", "stetr"), ("evaluations.json", "STETR(3)"), ("speed.json", "stetr")):
+        kept = json.loads((record / name).read_text())
+        del kept[drop]
+        (record / name).write_text(json.dumps(kept))
+    shutil.rmtree(tmp_path / "run")
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "training stetr" in res.stderr and "training stsu" not in res.stderr and "training ours" not in res.stderr
+    assert [p.name for p in (tmp_path / "run").iterdir()] == ["stetr"]
+    again = json.loads(res.stdout)["evaluations"]
+    assert again["STSU(1)"] == out["evaluations"]["STSU(1)"] and again["Ours(3)"] == out["evaluations"]["Ours(3)"]
+    speed = json.loads((record / "speed.json").read_text())
+    assert "stetr" in speed and list(speed["stsu"]["ms_per_output"]) == ["recompute"]
+    assert list(speed["stsu"]["ms_per_output"]["recompute"]) == ["1"]  # one frame whatever T: timed once
+    assert list(speed["ours"]["ms_per_output"]["streaming"]) == ["1", "3", "5"]
+
+
+def _fake_evaluations():
+    """Evaluations of known order: lower noise scores higher on every metric."""
+    import dataclasses
+
+    from lanegraph.experiments.paper_benchmark import _metrics
+    from lanegraph.experiments.speed import random_lane_graphs
+    from lanegraph.metrics.score import score_graphs
+
+    def ev(noise_m, edge_scale=1.0):
+        gts, _ = random_lane_graphs(16, lanes=6, seed=2)
+        _, preds = random_lane_graphs(16, lanes=6, seed=2, noise_m=noise_m)
+        preds = [dataclasses.replace(g, edge_scores=edge_scale * g.edge_scores) for g in preds]
+        name = lambda graphs: [dataclasses.replace(g, sample_id=f"seq{k % 4}/{k}") for k, g in enumerate(graphs)]
+        return _metrics(score_graphs(name(gts), name(preds), per_sequence=True))
+
+    # STETR keeps fewer edges than STSU (all scores halved), so fewer connections are found: a failing claim.
+    evals = {"STSU(1)": ev(1.0), "PostMerge(3)": ev(0.9), "STETR(3)": ev(1.0, edge_scale=0.5)}
+    for p in range(3):
+        for f in range(3):
+            evals[f"Ours(p{p},f{f})"] = ev(0.6 - 0.1 * f - 0.02 * p)
+    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
+    return evals
+
+
+def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept():
+    from pathlib import Path
+
+    from lanegraph.experiments.paper_benchmark import (
+        HAND_WRITTEN,
+        hand_written_part,
+        paper_checks,
+        results_markdown,
+    )
+
+    evals = _fake_evaluations()
+    checks = {c["claim"]: c for c in paper_checks(evals, resamples=200)}
+    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"]
+    assert not checks["STETR(3) > STSU(1) in C-F"]["holds"]
+    assert checks["in the ablation, adding future frames raises M-F"]["holds"]
+    stetr = checks["STETR(3) > STSU(1) in C-F"]["comparisons"][0]
+    assert stetr["difference"] < 0 and stetr["bootstrap"]["low"] <= stetr["difference"] <= stetr["bootstrap"]["high"]
+    assert len(checks["in the ablation, adding future frames raises M-F"]["comparisons"]) == 6
+    result = {"evaluations": evals, "speed": {}, "trained": {"stsu": {"steps": 1, "train_s": 60.0}},
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
+              "seconds": {"total": 100.0, "train": 60.0, "evaluate": 30.0, "speed": 10.0}}
+    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
+    assert "| STETR(3) > STSU(1) in C-F | **no** |" in text
+    assert "paired bootstrap over the 4 test sequences" in text and "| STETR(3) − STSU(1) | C-F | 0 |" in text
+    assert hand_written_part(text) == "" and HAND_WRITTEN not in text
+    prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
+    assert hand_written_part(text + "\n" + prose) == "\n" + prose
+
+
+def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder(tiny_dataset, tmp_path):
+    from safetensors import safe_open
+
+    from lanegraph.config import load_config
+    from lanegraph.experiments.paper_benchmark import keep_progress, restore_progress
+    from lanegraph.training.trainer import Trainer
+
+    overrides = [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", "data.val_limit=1", "model.image_width=160",
+                 "model.image_height=96", "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1",
+                 "model.n_decoder=1", "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0",
+                 "model.bev_downsample=2", "optim.steps=4", "optim.batch_size=1", "checkpoint_every=2", "val_every=2"]
+    run, saved = tmp_path / "run", tmp_path / "record" / "in-progress" / "ours"
+    first = Trainer(load_config(None, overrides), run)
+    first.run(progress=False, stop_after=2)
+    (run / "timing.json").write_text(json.dumps({"train_s": 12.5, "step": 2}))
+    keep_progress(run, saved)
+    assert sorted(p.name for p in saved.iterdir()) == ["best.json", "best.safetensors", "last.json", "last.safetensors",
+                                                        "log.jsonl", "timing.json"]
+    with safe_open(saved / "best.safetensors", "pt") as f:  # the best checkpoint is kept without optimizer state
+        assert all(k.startswith("model/") for k in f.keys())
+    assert not restore_progress(saved, run)  # the run folder is as far: left alone
+    fresh = tmp_path / "fresh-clone" / "ours"
+    assert restore_progress(saved, fresh)
+    again = Trainer(load_config(None, overrides), fresh)
+    assert again.resume() and again.step == 2
+    assert json.loads((fresh / "timing.json").read_text())["train_s"] == 12.5
+    assert not restore_progress(tmp_path / "nothing-kept", tmp_path / "other")
+
+
+def test_a_model_trained_on_another_schedule_is_refused_not_mixed_in(tmp_path):
+    """A record (or a finished run folder) from another number of steps: one line naming the file, nothing run."""
+    record, out = tmp_path / "record", tmp_path / "run"
+    record.mkdir()
+    (record / "training.json").write_text(json.dumps({"stsu": {"checkpoint": "stsu.json", "train_s": 9.0, "steps": 5}}))
+    cmd = [sys.executable, "-m", "lanegraph", "bench", "paper", "--smoke", "--out", str(out), "--record", str(record),
+           "--markdown", str(tmp_path / "results.md"), "--json"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and res.stdout == ""
+    assert res.stderr.strip().count("\n") == 0 and "training.json: stsu was trained 5 steps, this run trains 2" in res.stderr
+    assert not (out / "stsu").exists() and not (tmp_path / "results.md").exists()
+
+    (record / "training.json").unlink()
+    (out / "stsu").mkdir(parents=True)
+    (out / "stsu" / "done.json").write_text(json.dumps({"checkpoint": "x.json", "train_s": 9.0, "steps": 5}))
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and res.stderr.strip().count("\n") == 0
+    assert "done.json: stsu was trained 5 steps, this run trains 2" in res.stderr
+    assert not (record / "training.json").exists()
+
+
+def test_the_full_run_trains_every_model_on_one_schedule():
+    from lanegraph.config import load_config
+    from lanegraph.experiments.paper_benchmark import CONFIGS, PAPER_OVERRIDES, REPO
+
+    cfgs = {name: load_config(REPO / path, PAPER_OVERRIDES) for name, path in CONFIGS.items()}
+    assert {c.optim.steps for c in cfgs.values()} == {2000} and {c.val_every for c in cfgs.values()} == {500}
+    assert len({(c.optim.lr, c.optim.batch_size, c.optim.warmup_steps, c.seed) for c in cfgs.values()}) == 1
+
+
+def test_road_breakdown_sums_the_sequences_of_each_kind():
+    from pathlib import Path
+
+    from lanegraph.experiments.paper_benchmark import results_markdown, road_breakdown
+    from lanegraph.metrics.stsu import summarize_counters
+
+    evals = _fake_evaluations()
+    kinds = {"seq0": {"layout": "grid", "left_hand": False, "rolling": True},
+             "seq1": {"layout": "grid", "left_hand": True, "rolling": False},
+             "seq2": {"layout": "roundabout", "left_hand": False, "rolling": False},
+             "seq3": {"layout": "roundabout", "left_hand": False, "rolling": False}}
+    rows = {r["group"]: r for r in road_breakdown(evals, kinds, "M-F")}
+    assert "corridor" not in rows  # no sequence of that kind: no row
+    assert rows["all"]["sequences"] == 4 and rows["all"]["samples"] == evals["STSU(1)"]["samples"]
+    for key in ("STSU(1)", "Ours(3)"):
+        assert abs(rows["all"]["values"][key] - evals[key]["M-F"]) < 1e-12
+        alone = summarize_counters(evals[key]["per_sequence"]["seq0"])["M-F"]
+        assert rows["rolling terrain"]["values"][key] == alone and rows["rolling terrain"]["sequences"] == 1
+    assert rows["city grid"]["sequences"] == 2 and rows["left-hand traffic"]["sequences"] == 1
+    # An evaluation without per-sequence counters is left out of the breakdown, not guessed.
+    del evals["STETR(3)"]["per_sequence"]
+    assert "STETR(3)" not in road_breakdown(evals, kinds, "C-F")[0]["values"]
+    result = {"evaluations": evals, "speed": {}, "trained": {}, "road_kinds": kinds,
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
+              "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
+    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
+    assert "## By kind of road" in text and "| rolling terrain | 1 |" in text and "| C-F (%) | sequences |" in text

@@ -1,0 +1,130 @@
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.data.sequence_format import DiskSequence, read_dataset_index
+from lanegraph.errors import InputError
+from lanegraph.graph.files import read_lane_graphs
+from lanegraph.inference.predict import (
+    PostMergeThresholds,
+    open_prediction_input,
+    predict_postmerge,
+    predict_sample,
+    run_prediction,
+)
+from lanegraph.training.checkpoint import load_model
+from lanegraph.viz.prediction_picture import prediction_picture
+
+
+def _sequence(root):
+    index = read_dataset_index(root)
+    return DiskSequence(root / index.splits["val"][0])
+
+
+def test_postmerge_of_one_frame_is_the_thresholded_model_prediction(tiny_checkpoint, tiny_dataset):
+    model, _, _ = load_model(tiny_checkpoint)
+    model.eval()
+    ds = LaneGraphDataset([_sequence(tiny_dataset)], FrameSampling(0, 0))
+    s = collate_samples([ds[2]])
+    single = predict_sample(model, s)
+    merged = predict_postmerge(model, s, PostMergeThresholds(prob=0.1))
+    keep = single.scores >= 0.1
+    np.testing.assert_allclose(merged.control_points, single.control_points[keep], atol=1e-5)
+    assert merged.sample_id == single.sample_id
+
+
+def test_postmerge_with_other_frames_keeps_the_reference_lanes_in_order(tiny_checkpoint, tiny_dataset):
+    model, _, _ = load_model(tiny_checkpoint)
+    model.eval()
+    ds = LaneGraphDataset([_sequence(tiny_dataset)], FrameSampling(1, 1, spacing_s=1.0))
+    s = collate_samples([ds[3]])
+    assert int(s["frame_mask"].sum()) == 3
+    merged = predict_postmerge(model, s, PostMergeThresholds(prob=0.0))
+    single = predict_sample(model, {k: (v[:, s["ref"][0]:s["ref"][0] + 1] if k in ("images", "K", "cam_from_ref_ground",
+                                                                                   "frame_mask") else v)
+                                    for k, v in s.items()} | {"ref": torch.zeros(1, dtype=torch.long)})
+    assert len(merged) == len(single)  # PostMerge extends the reference's lanes, it adds none
+    # A merged lane keeps one of its ends from the reference lane.
+    ends_kept = (np.abs(merged.control_points[:, 0] - single.control_points[:, 0]).max(-1) < 1e-4) | \
+                (np.abs(merged.control_points[:, 2] - single.control_points[:, 2]).max(-1) < 1e-4)
+    assert ends_kept.all()
+
+
+def test_predict_on_an_image_folder_with_poses(tiny_checkpoint, tiny_dataset, tmp_path):
+    seq = _sequence(tiny_dataset)
+    folder = tmp_path / "drive"
+    shutil.copytree(seq.folder / "images", folder / "images")
+    shutil.copy(seq.folder / "camera.json", folder / "camera.json")
+    with open(folder / "poses.jsonl", "w") as f:  # no index, no keyframe flags, no labels
+        for frame, line in zip(seq.frames, (seq.folder / "frames.jsonl").read_text().splitlines()):
+            obj = json.loads(line)
+            f.write(json.dumps({"image": obj["image"], "timestamp_s": frame.timestamp_s,
+                                "world_from_ego": frame.world_from_ego.tolist()}) + "\n")
+    result = run_prediction(tiny_checkpoint, folder, tmp_path / "out", every=10, max_pictures=2, progress=False)
+    graphs = read_lane_graphs(tmp_path / "out" / "predictions.jsonl")
+    n = len(range(0, len(seq.frames), 10))
+    assert result["samples"] == len(graphs) == n and "metrics" not in result
+    assert [g.sample_id for g in graphs] == [f"drive/{i}" for i in range(0, len(seq.frames), 10)]
+    pictures = sorted((tmp_path / "out" / "pictures").glob("*.png"))
+    assert len(pictures) == 2
+    img = cv2.imread(str(pictures[0]))
+    assert img.shape[0] > 300 and img.shape[1] > img.shape[0]  # camera view beside the BEV plot
+
+
+def test_predict_on_a_labelled_dataset_scores_it(tiny_checkpoint, tiny_dataset, tmp_path):
+    result = run_prediction(tiny_checkpoint, tiny_dataset, tmp_path / "out", split="val", max_pictures=1, progress=False)
+    assert result["samples"] == 7 and 0 <= result["metrics"]["M-F"] <= 1
+    assert result["frames"] == {"past": 1, "future": 1, "spacing_s": 1.0}  # the checkpoint's evaluation setting
+
+
+def test_bad_inputs_get_one_clear_error(tiny_checkpoint, tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="expected dataset.json"):
+        open_prediction_input(tmp_path / "empty")
+    with pytest.raises(InputError, match="input not found"):
+        open_prediction_input(tmp_path / "nope")
+    with pytest.raises(InputError, match="--method"):
+        run_prediction(tiny_checkpoint, tmp_path / "empty", tmp_path / "out", method="magic")
+
+
+def test_prediction_picture_shows_lanes_in_both_panels():
+    from lanegraph.viz.example_scene import example_lane_graph, nuscenes_like_camera
+
+    cam = nuscenes_like_camera()
+    graph = example_lane_graph(cam)
+    graph.scores[:] = 0.9
+    gray = np.full((cam.height, cam.width, 3), 128, np.uint8)
+    pic = prediction_picture(gray, cam, graph)
+    left = pic[:, : int(cam.width * pic.shape[0] / cam.height)]
+    assert (np.abs(left.astype(int) - 128).sum(-1) > 60).mean() > 0.005  # coloured lanes drawn on the camera view
+    empty = prediction_picture(gray, cam, graph.subgraph(np.zeros(len(graph), bool)))
+    assert np.abs(empty[:, : left.shape[1]].astype(int) - 128).max() <= 2  # nothing drawn when nothing is predicted
+
+
+def test_a_gap_in_the_recording_runs_on_the_frames_it_has_and_says_so(tiny_checkpoint, tiny_dataset, tmp_path, capsys):
+    seq = _sequence(tiny_dataset)
+    folder = tmp_path / "drive"
+    shutil.copytree(seq.folder / "images", folder / "images")
+    shutil.copy(seq.folder / "camera.json", folder / "camera.json")
+    gap = [p for p, f in enumerate(seq.frames) if abs(f.timestamp_s - 1.0) < 1e-6]  # the frame at t = 1 s
+    with open(folder / "poses.jsonl", "w") as f:
+        for pos, (frame, line) in enumerate(zip(seq.frames, (seq.folder / "frames.jsonl").read_text().splitlines())):
+            if pos not in gap:
+                f.write(json.dumps({"image": json.loads(line)["image"], "timestamp_s": frame.timestamp_s,
+                                    "world_from_ego": frame.world_from_ego.tolist()}) + "\n")
+    from lanegraph.cli import main
+
+    # Every frame (12 Hz, 0..3 s, t = 1 s removed: 36) with 1 past and 1 future frame 1 s apart: the 12 before
+    # t = 1 s have no past, the 12 after t = 2 s no future, and t = 2 s has its past in the gap: 25 run short.
+    assert main(["predict", "--checkpoint", str(tiny_checkpoint), "--input", str(folder), "--out", str(tmp_path / "out"),
+                 "--past", "1", "--future", "1", "--spacing", "1.0", "--max-pictures", "1", "--json", "--quiet"]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert result["samples"] == 36 and result["samples_with_missing_frames"] == 25
+    assert "in a gap" in captured.err and "25 of 36 ran on fewer frames than asked" in captured.err
+    assert len(read_lane_graphs(tmp_path / "out" / "predictions.jsonl")) == 36

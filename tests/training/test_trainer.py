@@ -1,0 +1,226 @@
+import json
+
+import pytest
+import torch
+
+from lanegraph.config import load_config
+from lanegraph.errors import InputError
+from lanegraph.training.trainer import Trainer
+
+
+@pytest.fixture(scope="module")
+def data(tiny_dataset):
+    return tiny_dataset
+
+
+def _overrides(data, steps=6, checkpoint_every=3):
+    return [
+        f"data.train={data}", f"data.val={data}", "data.val_limit=1", "model.image_width=160", "model.image_height=96",
+        "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=2",
+        "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
+        "model.dropout=0.1", f"optim.steps={steps}", "optim.batch_size=2", "optim.centerline_loss_weight=1.0",
+        f"checkpoint_every={checkpoint_every}", "val_every=100",
+        "log_every=1"]
+
+
+def _cfg(data, steps=6, checkpoint_every=3):
+    return load_config(None, _overrides(data, steps, checkpoint_every))
+
+
+def _losses(out):
+    return [r["loss"] for r in map(json.loads, (out / "log.jsonl").read_text().splitlines()) if "loss" in r]
+
+
+def test_a_stopped_and_resumed_run_continues_the_same_loss_curve(data, tmp_path):
+    straight = Trainer(_cfg(data), tmp_path / "a")
+    straight.run(progress=False)
+    first = Trainer(_cfg(data), tmp_path / "b")
+    first.run(progress=False, stop_after=3)  # as if killed after the checkpoint at step 3 ...
+    with (tmp_path / "b" / "log.jsonl").open("a") as f:  # ... having logged a step it never saved, and half a line
+        f.write(json.dumps({"step": 4, "loss": 123.0}) + "\n" + '{"step": 5, "lo')
+    resumed = Trainer(_cfg(data), tmp_path / "b")
+    assert resumed.resume() and resumed.step == 3
+    resumed.run(progress=False)
+    assert _losses(tmp_path / "a") == pytest.approx(_losses(tmp_path / "b"), rel=1e-5, abs=1e-6)
+    for (k, a), (_, b) in zip(straight.model.state_dict().items(), resumed.model.state_dict().items()):
+        torch.testing.assert_close(a, b, msg=k, rtol=1e-5, atol=1e-6)
+    assert (tmp_path / "b" / "best.json").exists() and (tmp_path / "b" / "last.safetensors").exists()
+    log = [json.loads(l) for l in (tmp_path / "b" / "log.jsonl").read_text().splitlines()]
+    assert any("val" in r for r in log)
+
+
+def _logged_steps(out) -> list[int]:
+    if not (out / "log.jsonl").exists():
+        return []
+    steps = []
+    for line in (out / "log.jsonl").read_text().splitlines():
+        try:
+            steps.append(json.loads(line)["step"])
+        except (ValueError, KeyError):
+            pass  # the half line a kill leaves
+    return steps
+
+
+def test_training_killed_with_sigkill_at_random_moments_resumes_to_the_uninterrupted_run(data, tmp_path):
+    """3 trials: the run is killed (SIGKILL) at a random moment after a random step, every checkpoint
+    left behind is read back whole, at most the steps since it are lost, and the run resumed after
+    the last kill ends with the weights of a run never interrupted."""
+    import os
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from lanegraph.training.checkpoint import read_checkpoint
+
+    steps, every = 12, 2
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}  # both runs with the same threads: the same float sums
+    argv = [sys.executable, "-m", "lanegraph", "train", "--quiet", *_overrides(data, steps, every), "--out"]
+    res = subprocess.run(argv + [str(tmp_path / "straight")], env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = tmp_path / "killed"
+    argv.append(str(out))
+    rng = random.Random(2026)
+    kills = []
+    for trial in range(3):
+        proc = subprocess.Popen(argv + (["--resume"] if trial else []), env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE)
+        start = max(_logged_steps(out), default=0)
+        target = start + rng.randint(1, 3)  # kill after a random step of this leg ...
+        deadline = time.time() + 240
+        while max(_logged_steps(out), default=0) < target and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.4))  # ... at a random moment of what follows it (checkpoint writes included)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        logged = max(_logged_steps(out))
+        saved = 0  # killed before the first checkpoint: the run starts again
+        if (out / "last.json").exists():
+            meta, tensors = read_checkpoint(out / "last.json")  # whole: its checksum verifies
+            saved = meta["metadata"]["step"]
+            assert tensors
+        kills.append((logged, saved))
+        assert logged - saved <= every
+    print(f"SIGKILL trials (last logged step, checkpoint step): {kills}")
+    assert len({k for k, _ in kills}) == 3  # three different moments
+    res = subprocess.run(argv + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    resumed_meta, resumed = read_checkpoint(out / "last.json")
+    _, uninterrupted = read_checkpoint(tmp_path / "straight" / "last.json")
+    assert resumed_meta["metadata"]["step"] == steps and resumed.keys() == uninterrupted.keys()
+    for k, v in uninterrupted.items():
+        torch.testing.assert_close(resumed[k], v, msg=k, rtol=1e-5, atol=1e-6)
+    assert _losses(out) == pytest.approx(_losses(tmp_path / "straight"), rel=1e-5, abs=1e-6)
+
+
+def test_a_second_stage_starts_from_the_first_stages_weights_with_a_fresh_optimizer(data, tmp_path):
+    first = Trainer(_cfg(data, steps=2), tmp_path / "stage1")
+    first.run(progress=False)
+    second = Trainer(load_config(None, _overrides(data, steps=2) + [f"optim.init_from={tmp_path / 'stage1' / 'last.json'}"]),
+                     tmp_path / "stage2")
+    assert second.step == 0 and not second.opt.state  # a fresh optimizer and schedule
+    for k, v in first.model.state_dict().items():
+        torch.testing.assert_close(second.model.state_dict()[k], v, msg=k)
+    wider = _overrides(data, steps=2) + ["model.d_model=64", f"optim.init_from={tmp_path / 'stage1' / 'last.json'}"]
+    with pytest.raises(InputError, match="optim.init_from: .*weights do not fit"):
+        Trainer(load_config(None, wider), tmp_path / "stage2b")
+
+
+def test_resume_with_a_different_config_is_refused(data, tmp_path):
+    Trainer(_cfg(data, steps=3), tmp_path / "c").run(progress=False)
+    from lanegraph.errors import InputError
+
+    with pytest.raises(InputError, match="different config"):
+        Trainer(_cfg(data, steps=4), tmp_path / "c").resume()
+
+
+def test_eval_command_scores_a_checkpoint(data, tmp_path):
+    import subprocess
+    import sys
+
+    Trainer(_cfg(data, steps=2), tmp_path / "run").run(progress=False)
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "run" / "last.json"),
+                          "--data", str(data), "--split", "val", "--past", "1", "--future", "1", "--spacing", "1.0",
+                          "--predictions", str(tmp_path / "pred.jsonl"), "--json", "--quiet"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert 0 <= out["M-F"] <= 1 and out["samples"] == 7 and "strict" in out
+    from lanegraph.graph.files import read_lane_graphs
+
+    preds = read_lane_graphs(tmp_path / "pred.jsonl")
+    assert len(preds) == 7 and len(preds[0]) == 8 and len(preds[0].edges) == 64
+    pm = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "run" / "last.json"),
+                         "--data", str(data), "--split", "val", "--past", "1", "--future", "1", "--spacing", "1.0",
+                         "--method", "postmerge", "--pm-prob", "0.2", "--json", "--quiet"],
+                        capture_output=True, text=True, timeout=300)
+    assert pm.returncode == 0, pm.stderr
+    out_pm = json.loads(pm.stdout)
+    assert out_pm["method"] == "postmerge" and out_pm["samples"] == 7 and 0 <= out_pm["M-F"] <= 1
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "eval", "--checkpoint", str(tmp_path / "nope.json"),
+                          "--data", str(data)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "nope.json: file not found" in res.stderr and "Traceback" not in res.stderr
+
+
+def _weights(run_dir):
+    from lanegraph.training.checkpoint import read_checkpoint
+
+    _, tensors = read_checkpoint(run_dir / "last.json")
+    return {k: v for k, v in tensors.items() if k.startswith("model/")}
+
+
+def test_ddp_with_two_processes_makes_the_update_of_one_process_on_the_combined_batch(data, tmp_path):
+    """torchrun with 2 CPU processes (gloo), batch 1 each == 1 process, batch 2.
+
+    Normalisation without batch statistics (GroupNorm), no dropout, deterministic kernels, and both
+    start from a model trained 30 steps: an untrained model's queries are near-identical, so the float
+    noise between a batch of 1 and of 2 (~1e-7) flips Hungarian matches between them (seen: two
+    queries trading targets in the first step), and the comparison would test that noise, not DDP.
+    """
+    import os
+    import subprocess
+    import sys
+
+    common = [f"data.train={data}", f"data.val={data}", "data.val_limit=1", "model.image_width=160", "model.image_height=96",
+              "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=2",
+              "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
+              "model.dropout=0.0", "model.neck_dropout=0.0", "model.norm=group", "model.backbone_norm=group", "optim.steps=2",
+              "optim.centerline_loss_weight=1.0", "val_every=100", "log_every=1", "deterministic=true", "optim.amp=false"]
+    warm = Trainer(load_config(None, [*common, "optim.batch_size=2", "optim.steps=30"]), tmp_path / "warm")
+    warm.run(progress=False)
+    common += [f"optim.init_from={tmp_path / 'warm' / 'last.json'}"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m",
+                          "lanegraph", "train", "--out", str(tmp_path / "two"), "--quiet", *common, "optim.batch_size=1"],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert two.returncode == 0, two.stderr[-3000:]
+    one = subprocess.run([sys.executable, "-m", "lanegraph", "train", "--out", str(tmp_path / "one"), "--quiet", *common,
+                          "optim.batch_size=2"], capture_output=True, text=True, timeout=600, env=env)
+    assert one.returncode == 0, one.stderr[-3000:]
+    a, b = _weights(tmp_path / "two"), _weights(tmp_path / "one")
+    assert a.keys() == b.keys()
+    init = _weights(tmp_path / "warm")  # where both started
+    off, total, diff2, step2 = 0, 0, 0.0, 0.0
+    for k in a:
+        x, y, x0 = a[k].double(), b[k].double(), init[k].double()
+        if k.endswith("in_proj_bias"):
+            # The key bias cancels in the softmax: its gradient is zero up to rounding, which Adam's
+            # first steps (update ≈ lr·sign(g)) blow up to ±lr. Compare the query and value parts.
+            d = x.shape[0] // 3
+            x, y, x0 = (torch.cat([t[:d], t[2 * d:]]) for t in (x, y, x0))
+        off += int((~torch.isclose(x, y, rtol=1e-4, atol=2e-6)).sum())
+        total += x.numel()
+        diff2 += float(((x - y) ** 2).sum())
+        step2 += float(((y - x0) ** 2).sum())
+    # Equal up to rounding: a gradient summed in another order differs by ~1e-7, which Adam turns into
+    # a visible difference only where a gradient is as small as its eps (a handful of elements); a
+    # wrong reduction (no all-reduce, one process's counts) would move most weights by ~lr.
+    assert off <= max(5, total // 1000), f"{off} of {total} weights differ"
+    assert diff2 ** 0.5 <= 1e-2 * step2 ** 0.5, (diff2 ** 0.5, step2 ** 0.5)
+    # The two steps changed the weights (the comparison is not between two untouched models).
+    moved = sum(not torch.allclose(init[k], b[k]) for k in b)
+    assert moved > 10
+    losses_two = _losses(tmp_path / "two")
+    assert losses_two == pytest.approx(_losses(tmp_path / "one"), rel=1e-4)
