@@ -1,6 +1,7 @@
 # STSU (one frame, image-plane features) for `lanegraph bench paper`: the same backbone, transformer and
 # schedule as Ours in configs/synthetic.yaml, so that the comparison is about how frames are used.
-# `lanegraph bench paper` trains every model 2,000 steps, validated every 500 (paper_benchmark.PAPER_OVERRIDES).
+# The schedule here is the benchmark's: 2,000 steps, validated every 500 (bench paper also sets it for Ours, whose
+# configs/synthetic.yaml is the shipped model's first stage, through paper_benchmark.PAPER_OVERRIDES).
 model:
   kind: stsu
   backbone: mobilenet_v2
@@ -29,12 +30,12 @@ optim:
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 3000
+  steps: 2000
   schedule: cosine
   warmup_steps: 200
   backbone_lr_scale: 0.5
   aux_loss: true
 seed: 0
-val_every: 1000
+val_every: 500
 checkpoint_every: 200
 log_every: 20

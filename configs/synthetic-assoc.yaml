@@ -1,4 +1,4 @@
-# Third stage of the shipped checkpoints/synthetic model, after configs/synthetic.yaml (into runs/synthetic)
+# Third stage of the shipped model (lanegraph/shipped/synthetic), after configs/synthetic.yaml (into runs/synthetic)
 # and configs/synthetic-finetune.yaml (into runs/synthetic-finetune): 1,000 steps from the second stage's
 # best weights at a lower rate, with the association loss weighted twice as much (the second stage's
 # connectivity, C-F, lagged its lane geometry, M-F), other batches (seed 2).

@@ -1,4 +1,4 @@
-# Second stage of the shipped checkpoints/synthetic model: configs/synthetic.yaml trained first (into
+# Second stage of the shipped model (lanegraph/shipped/synthetic): configs/synthetic.yaml trained first (into
 # runs/synthetic), then 3,000 more steps from its best weights with a fresh warm-up and cosine decay
 # (a warm restart) and other batches (seed 1).
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).

@@ -1,5 +1,5 @@
 # Ours on the synthetic benchmark, sized for CPU training: the first stage of the shipped
-# checkpoints/synthetic model (then configs/synthetic-finetune.yaml and configs/synthetic-assoc.yaml) and Ours in
+# model (lanegraph/shipped/synthetic; then configs/synthetic-finetune.yaml and configs/synthetic-assoc.yaml) and Ours in
 # `lanegraph bench paper` (for 2,000 steps, validated every 500: paper_benchmark.PAPER_OVERRIDES).
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:

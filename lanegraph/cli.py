@@ -1,17 +1,19 @@
-"""The ``lanegraph`` command line (DESIGN §5).
+"""The ``lanegraph`` command line (docs/design.md §5).
 
 Each subcommand is one function ``_cmd_<name>(args) -> int``. A user's mistake raises
 :class:`~lanegraph.errors.InputError` somewhere below; :func:`main` turns it into one line on
 stderr and exit status 2 — never a traceback. Machine-readable output (``--json``) goes to stdout
-alone; logs and progress go to stderr.
+alone; logs and progress go to stderr. Building the parser imports nothing heavy (no torch, numpy,
+OpenCV or matplotlib), so ``--help`` and ``--version`` answer at once; each subcommand imports what it
+needs when it runs. ``bench`` has one sub-subcommand per MODE, each with only its own options.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Sequence
 
 from lanegraph import __version__
 from lanegraph.errors import InputError
@@ -21,13 +23,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     if args.example:
         from lanegraph.viz.example_scene import write_example
 
-        for name, path in write_example(args.out).items():
+        for name, path in write_example(out_dir=args.out).items():
             print(f"{name}: {path}", file=sys.stderr)
         return 0
     if args.video:
         from lanegraph.experiments.demo import run_video_demo
 
-        result = run_video_demo(args.out, args.checkpoint, args.seed, args.duration, progress=not args.quiet)
+        result = run_video_demo(out_dir=args.out, checkpoint=args.checkpoint, seed=args.seed, duration_s=args.duration,
+                                progress=not args.quiet)
         print(f"lanegraph demo --video: {result['frames']} frames streamed, {result['graphs']} lane graphs "
               f"(past {result['window']['past']} frame(s) {result['window']['spacing_s']} s apart, causal) in "
               f"{result['seconds']} s", file=sys.stderr)
@@ -37,7 +40,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         return 0
     from lanegraph.experiments.demo import run_demo
 
-    result = run_demo(args.out, args.checkpoint, args.seed, args.duration, progress=not args.quiet)
+    result = run_demo(out_dir=args.out, checkpoint=args.checkpoint, seed=args.seed, duration_s=args.duration,
+                      progress=not args.quiet)
     print(f"lanegraph demo: {result['samples']} keyframes of a fresh synthetic clip (seed {result['clip_seed']}) "
           f"in {result['seconds']} s: M-F {100 * result['M-F']:.1f} %, Detect {100 * result['Detect']:.1f} %, "
           f"C-F {100 * result['C-F']:.1f} %", file=sys.stderr)
@@ -55,14 +59,14 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     if args.map:
         from lanegraph.sim.map_import import given_world
 
-        world = given_world(args.map, args.map_format)
+        world = given_world(path=args.map, map_format=args.map_format)
         print(f"lanegraph synth: map {args.map}: {len(world.network.lanes)} lanes"
               + (", the log's recorded drive and front camera" if world.recorded is not None else ", random routes"),
               file=sys.stderr)
     elif args.map_format:
         raise InputError("--map-format: only with --map FILE")
-    splits = generate_dataset(args.out, args.scenes, args.seed, config, args.val_fraction, progress=not args.quiet,
-                              world=world)
+    splits = generate_dataset(out=args.out, scenes=args.scenes, seed=args.seed, config=config,
+                              val_fraction=args.val_fraction, progress=not args.quiet, world=world)
     print(f"lanegraph synth: wrote {sum(len(v) for v in splits.values())} sequences to {args.out} "
           f"({len(splits['train'])} train, {len(splits['val'])} val)", file=sys.stderr)
     if args.preview:
@@ -79,8 +83,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from lanegraph.config import load_config
     from lanegraph.training.trainer import Trainer
 
-    cfg = load_config(args.config, args.overrides)
-    trainer = Trainer(cfg, args.out)
+    cfg = load_config(path=args.config, overrides=args.overrides)
+    trainer = Trainer(cfg, out_dir=args.out)
     if args.resume:
         if trainer.resume():
             print(f"lanegraph train: resumed {args.out} at step {trainer.step}", file=sys.stderr)
@@ -100,19 +104,40 @@ def _print_metrics(result: dict) -> None:
     print(f"{'samples':>15}: {result['samples']}")
 
 
+def _eval_frames(checkpoint: str, past: int | None, future: int | None, spacing_s: float | None) -> tuple[int, int, float]:
+    """``eval``'s frames: each one not given on the command line from the checkpoint's config (as
+    ``predict`` does: ``data.past``, ``data.future``, ``data.eval_spacing_s``), read from its JSON alone."""
+    if None not in (past, future, spacing_s):
+        return past, future, spacing_s
+    from lanegraph.config import config_from_dict
+    from lanegraph.graph.files import read_json_file
+    from lanegraph.models.checkpoint import FORMAT, read_checkpoint
+
+    meta_path = Path(checkpoint).with_suffix(".json")
+    meta = read_json_file(meta_path) if meta_path.is_file() else None
+    if not (isinstance(meta, dict) and meta.get("format") == FORMAT and isinstance(meta.get("config"), dict)):
+        read_checkpoint(checkpoint)  # not a checkpoint (or a pickle, or missing): the loader's own one-line reason
+        raise InputError(f"{meta_path}: not a lanegraph checkpoint (no config)")
+    d = config_from_dict(meta["config"], f"{meta_path}: config").data
+    return (d.past if past is None else past, d.future if future is None else future,
+            d.eval_spacing_s if spacing_s is None else spacing_s)
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     import json
 
+    from lanegraph.graph.postmerge_settings import PostMergeThresholds
     from lanegraph.inference.evaluate import evaluate_checkpoint
-    from lanegraph.inference.predict import PostMergeThresholds
 
-    thresholds = PostMergeThresholds(args.pm_prob, args.pm_direction, args.pm_distance)
-    result = evaluate_checkpoint(args.checkpoint, args.data, args.split, args.past, args.future, args.spacing,
-                                 args.limit, args.predictions, progress=not args.quiet, method=args.method,
-                                 postmerge_thresholds=thresholds)
+    past, future, spacing_s = _eval_frames(args.checkpoint, args.past, args.future, args.spacing)
+    thresholds = PostMergeThresholds(prob=args.pm_prob, direction=args.pm_direction, distance_m=args.pm_distance)
+    result = evaluate_checkpoint(checkpoint=args.checkpoint, data=args.data, split=args.split, past=past, future=future,
+                                 spacing_s=spacing_s, limit=args.limit, predictions_out=args.predictions,
+                                 progress=not args.quiet, method=args.method, postmerge_thresholds=thresholds)
     if args.json:
         print(json.dumps(result))
     else:
+        print(f"frames: past {past}, future {future}, {spacing_s} s apart")
         _print_metrics(result)
     return 0
 
@@ -125,9 +150,10 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
         if args.input or not (args.poses and args.camera):
             raise InputError("--video needs --poses and --camera (and no --input)")
-        result = run_video_prediction(args.checkpoint, args.video, args.poses, args.camera, args.out, args.past,
-                                      args.future or 0, args.spacing, args.fps, args.time_offset, not args.no_overlay,
-                                      progress=not args.quiet)
+        result = run_video_prediction(checkpoint=args.checkpoint, video=args.video, poses=args.poses,
+                                      camera=args.camera, out_dir=args.out, past=args.past, future=args.future or 0,
+                                      spacing_s=args.spacing, fps=args.fps, time_offset_s=args.time_offset,
+                                      overlay=not args.no_overlay, progress=not args.quiet)
         print(f"lanegraph predict: {result['graphs']} lane graphs from {result['frames']} frames in "
               f"{result['predictions']}" + (f", overlay {result['overlay']}" if result["overlay"] else ""),
               file=sys.stderr)
@@ -138,8 +164,9 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         raise InputError("give --input (a dataset, sequence or image folder) or --video with --poses and --camera")
     from lanegraph.inference.predict import run_prediction
 
-    result = run_prediction(args.checkpoint, args.input, args.out, args.past, args.future, args.spacing, args.method,
-                            args.every, args.max_pictures, args.split, progress=not args.quiet)
+    result = run_prediction(checkpoint=args.checkpoint, input_path=args.input, out_dir=args.out, past=args.past,
+                            future=args.future, spacing_s=args.spacing, method=args.method, every=args.every,
+                            max_pictures=args.max_pictures, split=args.split, progress=not args.quiet)
     print(f"lanegraph predict: {result['samples']} lane graphs in {result['predictions']}, {result['pictures']} "
           f"pictures in {args.out}/pictures", file=sys.stderr)
     if result["samples_with_missing_frames"]:
@@ -158,12 +185,12 @@ def _cmd_prepare(args: argparse.Namespace) -> int:
     if args.dataset == "nuscenes":
         from lanegraph.data.nuscenes import prepare_nuscenes
 
-        counts = prepare_nuscenes(args.root, args.out, args.version, args.split_file, not args.keyframes_only,
-                                  args.limit, progress=not args.quiet)
+        counts = prepare_nuscenes(dataroot=args.root, out=args.out, version=args.version, split_file=args.split_file,
+                                  sweeps=not args.keyframes_only, limit=args.limit, progress=not args.quiet)
     else:
         from lanegraph.data.av2_prepare import prepare_av2
 
-        counts = prepare_av2(args.root, args.out, args.limit, progress=not args.quiet)
+        counts = prepare_av2(root=args.root, out=args.out, limit=args.limit, progress=not args.quiet)
     for split, c in counts.items():
         print(f"lanegraph prepare {args.dataset}: {split}: {c['sequences']} sequences, {c['frames']} frames, "
               f"{c['labelled']} labelled ({c['lanes']} lanes, {c['edges']} edges)", file=sys.stderr)
@@ -176,10 +203,10 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
     from lanegraph.inference.onnx_export import export_onnx, onnx_parity
 
-    files = export_onnx(args.checkpoint, args.out, args.frames)
+    files = export_onnx(checkpoint=args.checkpoint, out=args.out, frames=args.frames)
     result = {"encoder": str(files["encoder"]), "aggregator": str(files["aggregator"]), "frames": args.frames}
     try:
-        result["max_abs_diff_onnxruntime"] = onnx_parity(args.checkpoint, files, args.frames)
+        result["max_abs_diff_onnxruntime"] = onnx_parity(checkpoint=args.checkpoint, files=files, frames=args.frames)
     except ImportError:
         print("lanegraph export: onnxruntime not installed; parity not checked", file=sys.stderr)
     print(f"lanegraph export: wrote {files['encoder']} (per frame) and {files['aggregator']} ({args.frames} frames)"
@@ -196,8 +223,8 @@ def _cmd_score(args: argparse.Namespace) -> int:
     from lanegraph.graph.files import read_lane_graphs
     from lanegraph.metrics.score import score_graphs
 
-    result = score_graphs(read_lane_graphs(args.gt), read_lane_graphs(args.pred), args.exist_thresh, args.assoc_thresh,
-                          args.gt, args.pred)
+    result = score_graphs(gt=read_lane_graphs(args.gt), pred=read_lane_graphs(args.pred), exist_thresh=args.exist_thresh,
+                          assoc_thresh=args.assoc_thresh, gt_source=args.gt, pred_source=args.pred)
     if result["missing_predictions"]:
         print(f"lanegraph score: {result['missing_predictions']} ground-truth sample(s) have no prediction in "
               f"{args.pred}; scored as predicting nothing", file=sys.stderr)
@@ -208,77 +235,90 @@ def _cmd_score(args: argparse.Namespace) -> int:
     return 0
 
 
+# ``lanegraph bench MODE``: each mode is one function ``_bench_<mode>(args) -> dict``; _cmd_bench prints the dict.
+
+def _bench_synth(args: argparse.Namespace) -> dict:
+    from lanegraph.experiments.speed import bench_synth
+
+    return bench_synth(sequences=args.sequences, frames=args.frames, width=args.width, height=args.height)
+
+
+def _bench_synth_stats(args: argparse.Namespace) -> dict:
+    from lanegraph.atomic_files import atomic_write_text
+    from lanegraph.experiments.synthetic_stats import (
+        benchmark_stats,
+        stats_markdown,
+    )
+
+    result = benchmark_stats(split=args.split, limit=args.limit)
+    if args.markdown:
+        command = f"lanegraph bench synth-stats --split {args.split}" + (f" --limit {args.limit}" if args.limit else "")
+        command += f" --markdown {args.markdown}" + (f" --sheet {args.sheet}" if args.sheet else "")
+        atomic_write_text(args.markdown, stats_markdown(result, command))
+    if args.sheet:
+        from lanegraph.data.synthetic_splits import benchmark_sequences
+        from lanegraph.sim.dataset_writer import contact_sheet, diverse_picks
+
+        seqs = [s.built for s in benchmark_sequences(args.split, 20)]
+        contact_sheet(diverse_picks(seqs), args.sheet, title=f"synthetic:{args.split}")
+    return result
+
+
+def _bench_score(args: argparse.Namespace) -> dict:
+    from lanegraph.experiments.speed import bench_score
+
+    return bench_score()
+
+
+def _bench_model(args: argparse.Namespace) -> dict:
+    from lanegraph.experiments.speed import bench_model
+
+    return bench_model(checkpoint=args.checkpoint, repeats=args.repeats)
+
+
+def _bench_postmerge(args: argparse.Namespace) -> dict:
+    from lanegraph.atomic_files import atomic_write_text
+    from lanegraph.experiments.postmerge_tuning import (
+        tune_postmerge,
+        tuning_markdown,
+    )
+
+    if args.data.endswith(":test"):
+        raise InputError("bench postmerge: thresholds are chosen on validation data, never on test")
+    result = tune_postmerge(checkpoint=args.checkpoint, data=args.data,
+                            limit=args.limit if args.limit is not None else 10, progress=not args.json)
+    if args.markdown:
+        command = f"lanegraph bench postmerge --checkpoint {args.checkpoint} --data {args.data}"
+        command += (f" --limit {args.limit}" if args.limit is not None else "") + f" --markdown {args.markdown}"
+        atomic_write_text(args.markdown, tuning_markdown(result, command))
+    return result
+
+
+def _bench_paper(args: argparse.Namespace) -> dict:
+    from lanegraph.experiments.paper_benchmark import (
+        METHODS,
+        PaperSettings,
+        run_paper_benchmark,
+    )
+
+    command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
+        f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
+        f" --markdown {args.markdown}" if args.markdown else "") + (f" --configs {args.configs}" if args.configs else "")
+    out = args.out or ("runs/paper-smoke" if args.smoke else "runs/paper")
+    record = args.record or (str(Path(out) / "record") if args.smoke else "results/paper")
+    doc = args.markdown or ("runs/paper-smoke/results.md" if args.smoke else "docs/results.md")
+    plot = str(Path(doc).parent / "img" / "ablation.png")
+    full = run_paper_benchmark(out_dir=out, doc=doc, plot=plot, settings=PaperSettings(smoke=args.smoke),
+                               progress=not args.json, command=command, record_dir=record,
+                               configs_dir=args.configs or "configs")
+    return {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in METHODS},
+            "seconds": full["seconds"]}
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     import json
 
-    from lanegraph.experiments.speed import bench_synth
-
-    if args.what == "synth":
-        result = bench_synth(args.sequences, args.frames, args.width, args.height)
-    elif args.what == "score":
-        from lanegraph.experiments.speed import bench_score
-
-        result = bench_score()
-    elif args.what == "model":
-        from lanegraph.experiments.speed import bench_model
-
-        result = bench_model(args.checkpoint, repeats=args.repeats)
-    elif args.what == "paper":
-        from lanegraph.experiments.paper_benchmark import (
-            METHODS,
-            PaperSettings,
-            run_paper_benchmark,
-        )
-
-        command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
-            f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
-            f" --markdown {args.markdown}" if args.markdown else "")
-        out = args.out or ("runs/paper-smoke" if args.smoke else "runs/paper")
-        record = args.record or (str(Path(out) / "record") if args.smoke else "results/paper")
-        doc = args.markdown or ("runs/paper-smoke/results.md" if args.smoke else "docs/results.md")
-        plot = str(Path(doc).parent / "img" / "ablation.png")
-        full = run_paper_benchmark(out, doc, plot, PaperSettings(smoke=args.smoke), progress=not args.json,
-                                   command=command, record_dir=record)
-        result = {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in METHODS},
-                  "seconds": full["seconds"]}
-    elif args.what == "postmerge":
-        from lanegraph.atomic_files import atomic_write_text
-        from lanegraph.experiments.postmerge_tuning import (
-            tune_postmerge,
-            tuning_markdown,
-        )
-
-        if not args.checkpoint:
-            raise InputError("bench postmerge: --checkpoint (a single-frame model) is required")
-        data = args.data or "synthetic:val"
-        if data.endswith(":test") or args.split == "test":
-            raise InputError("bench postmerge: thresholds are chosen on validation data, never on test")
-        result = tune_postmerge(args.checkpoint, data, args.limit if args.limit is not None else 10,
-                                progress=not args.json)
-        if args.markdown:
-            command = f"lanegraph bench postmerge --checkpoint {args.checkpoint} --data {data}"
-            command += (f" --limit {args.limit}" if args.limit is not None else "") + f" --markdown {args.markdown}"
-            atomic_write_text(args.markdown, tuning_markdown(result, command))
-    elif args.what == "synth-stats":
-        from lanegraph.atomic_files import atomic_write_text
-        from lanegraph.experiments.synthetic_stats import (
-            benchmark_stats,
-            stats_markdown,
-        )
-
-        result = benchmark_stats(args.split, args.limit)
-        if args.markdown:
-            command = f"lanegraph bench synth-stats --split {args.split}" + (f" --limit {args.limit}" if args.limit else "")
-            command += f" --markdown {args.markdown}" + (f" --sheet {args.sheet}" if args.sheet else "")
-            atomic_write_text(args.markdown, stats_markdown(result, command))
-        if args.sheet:
-            from lanegraph.data.synthetic_splits import benchmark_sequences
-            from lanegraph.sim.dataset_writer import contact_sheet, diverse_picks
-
-            seqs = [s.built for s in benchmark_sequences(args.split, 20)]
-            contact_sheet(diverse_picks(seqs), args.sheet, title=f"synthetic:{args.split}")
-    else:
-        raise InputError(f"bench {args.what}: not available in lanegraph {__version__} yet")
+    result = args.bench(args)
     if args.json:
         print(json.dumps(result))
     else:
@@ -300,7 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
                           description="Generate a synthetic clip no model has seen, predict its keyframes with the "
                           "shipped checkpoint, score them against the clip's exact labels and draw them.")
     demo.add_argument("--out", default="lanegraph-demo", help="output folder (default: %(default)s)")
-    demo.add_argument("--checkpoint", help="another checkpoint than the shipped checkpoints/synthetic.json")
+    demo.add_argument("--checkpoint", help="another checkpoint than the shipped one (package data: lanegraph/shipped/)")
     demo.add_argument("--seed", type=int, default=7_000_000, help="seed of the synthetic clip (default: %(default)s)")
     demo.add_argument("--duration", type=float, default=12.0, help="seconds of clip (default: %(default)s)")
     demo.add_argument("--example", action="store_true",
@@ -313,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     synth = sub.add_parser("synth", help="generate synthetic driving sequences in the dataset format",
                            description="Render procedural driving sequences (road networks, traffic, a front camera) "
-                           "with exact lane-graph labels into a dataset folder (DESIGN 4.2). Re-running resumes.")
+                           "with exact lane-graph labels into a dataset folder (docs/design.md §4.2). Re-running resumes.")
     synth.add_argument("--out", required=True, help="output dataset folder")
     synth.add_argument("--scenes", type=int, required=True, help="number of sequences")
     synth.add_argument("--seed", type=int, default=0, help="seed of the first sequence (default: %(default)s)")
@@ -346,14 +386,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--checkpoint", required=True, help="checkpoint (NAME.json / NAME.safetensors)")
     ev.add_argument("--data", required=True, help="a dataset folder or synthetic:<split>")
     ev.add_argument("--split", default="val", help="split of a dataset folder (default: %(default)s)")
-    ev.add_argument("--past", type=int, default=1)
-    ev.add_argument("--future", type=int, default=1)
-    ev.add_argument("--spacing", type=float, default=2.0, help="seconds between frames (default: %(default)s)")
+    ev.add_argument("--past", type=int, help="frames before the reference (default: the checkpoint's)")
+    ev.add_argument("--future", type=int, help="frames after the reference (default: the checkpoint's)")
+    ev.add_argument("--spacing", type=float, help="seconds between frames (default: the checkpoint's)")
     ev.add_argument("--limit", type=int, help="only the first N sequences")
     ev.add_argument("--predictions", metavar="JSONL", help="also write the predictions")
     ev.add_argument("--method", choices=["model", "postmerge"], default="model",
                     help="model: all frames into the model; postmerge: each frame alone, graphs merged (default: %(default)s)")
-    from lanegraph.inference.predict import PostMergeThresholds
+    from lanegraph.graph.postmerge_settings import PostMergeThresholds  # torch-free: --help stays fast
 
     pm = PostMergeThresholds()
     ev.add_argument("--pm-prob", type=float, default=pm.prob, help="postmerge: existence threshold (default: %(default)s)")
@@ -366,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.set_defaults(func=_cmd_eval)
 
     pr = sub.add_parser("predict", help="run a checkpoint on a sequence, an image folder or a video with poses",
-                        description="Predict the lane graph of frames of INPUT: a dataset folder (DESIGN 4.2), one "
+                        description="Predict the lane graph of frames of INPUT: a dataset folder (docs/design.md §4.2), one "
                         "sequence folder, an image folder with camera.json and poses.jsonl (lines {\"image\", "
                         "\"timestamp_s\", \"world_from_ego\"}), or synthetic:<split>. Writes OUT/predictions.jsonl and "
                         "OUT/pictures/*.png (the graph in the camera image beside its BEV plot).")
@@ -392,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.set_defaults(func=_cmd_predict)
 
     prep = sub.add_parser("prepare", help="turn a downloaded dataset into lanegraph's format (nuScenes, Argoverse 2)",
-                          description="Write a DESIGN 4.2 dataset (frames, poses, labels from the maps) from a downloaded "
+                          description="Write a docs/design.md §4.2 dataset (frames, poses, labels from the maps) from a downloaded "
                           "dataset; re-running resumes. Says which files are missing when the download is incomplete.")
     prep.add_argument("dataset", choices=["av2", "nuscenes"])
     prep.add_argument("--root", required=True, help="av2: the sensor dataset root (train/, val/) or one log folder; "
@@ -407,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
     prep.set_defaults(func=_cmd_prepare)
 
     score = sub.add_parser("score", help="score predicted lane graphs against ground truth (M-F, Detect, C-F)",
-                           description="STSU's metrics (DESIGN 6) over two lane-graph files (JSON or JSON Lines), "
+                           description="STSU's metrics (docs/design.md §6) over two lane-graph files (JSON or JSON Lines), "
                            "matched by sample_id. A GT sample missing from PRED counts as an empty prediction.")
     score.add_argument("--gt", required=True, help="ground-truth lane graphs (.jsonl or .json)")
     score.add_argument("--pred", required=True, help="predicted lane graphs (.jsonl or .json)")
@@ -416,27 +456,56 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--assoc-thresh", type=float, default=0.4, help="edges with probability above this count")
     score.set_defaults(func=_cmd_score)
 
-    bench = sub.add_parser("bench", help="benchmarks (speed, dataset statistics, PostMerge thresholds)",
-                           description="Measure speed; --json prints one JSON object on stdout.")
-    bench.add_argument("what", choices=["synth", "synth-stats", "score", "model", "postmerge", "paper"])
-    bench.add_argument("--json", action="store_true")
-    bench.add_argument("--sequences", type=int, default=2, help="synth: sequences to render")
-    bench.add_argument("--frames", type=int, default=241, help="synth: frames per sequence")
-    bench.add_argument("--width", type=int, default=800)
-    bench.add_argument("--height", type=int, default=448)
-    bench.add_argument("--split", default="val", help="synth-stats: benchmark split (default: %(default)s)")
-    bench.add_argument("--limit", type=int, help="synth-stats, postmerge: only the first N sequences (postmerge: 10)")
-    bench.add_argument("--markdown", metavar="FILE", help="synth-stats: also write the statistics as Markdown")
-    bench.add_argument("--sheet", metavar="PNG", help="synth-stats: also write a contact sheet of varied frames")
-    bench.add_argument("--checkpoint", help="model: the checkpoint to time (default: the shipped one); "
-                       "postmerge: the single-frame model whose predictions are merged")
-    bench.add_argument("--data", help="postmerge: validation data (default: synthetic:val)")
-    bench.add_argument("--smoke", action="store_true", help="paper: the whole pipeline on tiny settings (minutes)")
-    bench.add_argument("--out", help="paper: folder of the trainings in progress (default: runs/paper, or runs/paper-smoke)")
-    bench.add_argument("--record", help="paper: folder of the finished stages, read back on every run: the trained "
-                       "models, evaluations and timings (default: results/paper, committed; with --smoke OUT/record)")
-    bench.add_argument("--repeats", type=int, default=15, help="model: timed runs per T (default: %(default)s)")
-    bench.set_defaults(func=_cmd_bench)
+    bench = sub.add_parser("bench", help="benchmarks (speed, dataset statistics, PostMerge thresholds, the paper's comparison)",
+                           description="Measure speed, the synthetic benchmark, PostMerge's thresholds or the paper's "
+                           "whole comparison; each MODE has its own options (lanegraph bench MODE --help). --json "
+                           "prints one JSON object on stdout.")
+    modes = bench.add_subparsers(dest="what", metavar="MODE", required=True)
+
+    def mode(name: str, run: Callable[[argparse.Namespace], dict], summary: str) -> argparse.ArgumentParser:
+        """A bench MODE with only its own options (and --json); _cmd_bench runs ``run`` and prints its dict."""
+        p = modes.add_parser(name, help=summary, description=summary[0].upper() + summary[1:] + ".")
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+        p.set_defaults(func=_cmd_bench, bench=run)
+        return p
+
+    b = mode("synth", _bench_synth, "frames per second of the synthetic world on one core (scene building + rendering)")
+    b.add_argument("--sequences", type=int, default=2, help="sequences to render (default: %(default)s)")
+    b.add_argument("--frames", type=int, default=241, help="frames per sequence (default: %(default)s)")
+    b.add_argument("--width", type=int, default=800, help="image width (default: %(default)s)")
+    b.add_argument("--height", type=int, default=448, help="image height (default: %(default)s)")
+
+    b = mode("synth-stats", _bench_synth_stats, "statistics of a split of the synthetic benchmark")
+    b.add_argument("--split", default="val", help="benchmark split (default: %(default)s)")
+    b.add_argument("--limit", type=int, help="only the first N sequences")
+    b.add_argument("--markdown", metavar="FILE", help="also write the statistics as Markdown")
+    b.add_argument("--sheet", metavar="PNG", help="also write a contact sheet of varied frames")
+
+    mode("score", _bench_score, "samples per second of the metrics on one core")
+
+    b = mode("model", _bench_model, "milliseconds per lane graph of a checkpoint's model for T = 1, 3, 5 frames "
+             "(recomputing, and streaming where the model allows it)")
+    b.add_argument("--checkpoint", help="the checkpoint to time (default: the shipped one)")
+    b.add_argument("--repeats", type=int, default=15, help="timed runs per T (default: %(default)s)")
+
+    b = mode("postmerge", _bench_postmerge, "choose PostMerge's thresholds on validation predictions of a "
+             "single-frame model")
+    b.add_argument("--checkpoint", required=True, help="the single-frame model whose predictions are merged")
+    b.add_argument("--data", default="synthetic:val", help="validation data: a dataset folder (its val split) or "
+                   "synthetic:val (default: %(default)s)")
+    b.add_argument("--limit", type=int, help="only the first N sequences (default: 10)")
+    b.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
+
+    b = mode("paper", _bench_paper, "the paper's comparison on the synthetic benchmark: train STSU, Ours and STETR, "
+             "evaluate, time, write the document (resumable)")
+    b.add_argument("--smoke", action="store_true", help="the whole pipeline on tiny settings (minutes)")
+    b.add_argument("--out", help="folder of the trainings in progress (default: runs/paper, or runs/paper-smoke)")
+    b.add_argument("--record", help="folder of the finished stages, read back on every run: the trained models, "
+                   "evaluations and timings (default: results/paper, committed; with --smoke OUT/record)")
+    b.add_argument("--markdown", metavar="FILE", help="the results document (default: docs/results.md, or "
+                   "runs/paper-smoke/results.md); its pictures go to img/ beside it")
+    b.add_argument("--configs", metavar="DIR", help="folder of the models' training configs (paper-stsu.yaml, "
+                   "synthetic.yaml, paper-stetr.yaml; default: configs, the repository's, from its root)")
 
     ex = sub.add_parser("export", help="export a checkpoint to ONNX (per-frame encoder + aggregation for T frames)",
                         description="Write FILE.onnx (aggregation and heads for --frames frames) and FILE.encoder.onnx "

@@ -8,12 +8,20 @@ one error line naming the file and the key.
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from lanegraph.errors import InputError
+
+# The weight of each named loss term (lanegraph.training.losses); the one place of these defaults.
+DEFAULT_LOSS_WEIGHTS = {"class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0,
+                        "end_to_start": 1.0}
+_FLOAT_TEXT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+# Keys that earlier releases wrote into checkpoints and no longer mean anything: dropped when read.
+RETIRED_KEYS = {("data", "workers")}
 
 
 @dataclass
@@ -52,7 +60,6 @@ class DataConfig:
     window_s: float = 2.0  # training: frames at random offsets within ±window
     eval_spacing_s: float = 2.0  # evaluation: fixed spacing
     scenes_at_once: int = 8  # training order: samples of this many scenes shuffled together
-    workers: int = 0
 
 
 @dataclass
@@ -69,8 +76,10 @@ class OptimConfig:
     centerline_loss_weight: float = 0.0  # > 0: auxiliary BEV centerline loss (Ours only)
     init_from: str | None = None  # start from this checkpoint's model weights (a second stage); optimizer and schedule start afresh
     amp: bool = True  # mixed precision where native: bfloat16 on GPUs and AVX512-BF16/AMX CPUs (trainer.mixed_precision_dtype)
-    loss_weights: dict[str, float] = field(default_factory=lambda: {
-        "class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0, "end_to_start": 1.0})
+    loss_weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_LOSS_WEIGHTS))
+    no_object_weight: float = 0.3  # class loss: weight of the no-object class (STSU's)
+    assoc_pos_weight: float = 3.0  # assoc loss: BCE weight of the connected pairs
+    end_push_margin: float = 0.05  # end_to_start loss: unconnected ends pushed at least this far apart (normalised BEV)
 
 
 @dataclass
@@ -107,6 +116,8 @@ def _check(value, tp, where: str):
         return {_check(k, key_t, where): _check(v, val_t, f"{where}.{k}") for k, v in value.items()}
     if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
+    if tp is float and isinstance(value, str) and _FLOAT_TEXT.fullmatch(value.strip()):
+        return float(value)  # YAML 1.1 reads 1e-4 (no dot) as a string
     if tp is int and isinstance(value, int) and not isinstance(value, bool):
         return value
     if tp is bool and isinstance(value, bool):
@@ -139,7 +150,19 @@ def config_to_dict(cfg) -> dict:
 
 
 def config_from_dict(data: dict, source: str = "config") -> TrainConfig:
-    return _from_dict(TrainConfig, data, source)
+    """A TrainConfig from its dict form (strict keys; :data:`RETIRED_KEYS` of older checkpoints are dropped)."""
+    if isinstance(data, dict):
+        data = {k: ({kk: vv for kk, vv in v.items() if (k, kk) not in RETIRED_KEYS} if isinstance(v, dict) else v)
+                for k, v in data.items()}
+    cfg = _from_dict(TrainConfig, data, source)
+    weights = cfg.optim.loss_weights
+    unknown = sorted(set(weights) - set(DEFAULT_LOSS_WEIGHTS))
+    if unknown:
+        raise InputError(f"{source}: optim.loss_weights: unknown term {unknown[0]!r} "
+                         f"(terms: {', '.join(DEFAULT_LOSS_WEIGHTS)})")
+    # A file or override naming some terms changes those; the others keep their defaults (0 switches one off).
+    cfg.optim.loss_weights = {**DEFAULT_LOSS_WEIGHTS, **weights}
+    return cfg
 
 
 def _parse_value(text: str):

@@ -1,13 +1,17 @@
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from lanegraph import __version__
-from lanegraph.cli import main
+from lanegraph.cli import build_parser, main
 
 SUBCOMMANDS = ["demo", "synth", "train", "eval", "predict", "score", "prepare", "bench", "export"]
+BENCH_MODES = ["synth", "synth-stats", "score", "model", "postmerge", "paper"]
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _run(*args):
@@ -107,3 +111,93 @@ def test_export_writes_onnx_that_onnxruntime_reproduces(tiny_resample_checkpoint
     res = subprocess.run([sys.executable, "-m", "lanegraph", "export", "--checkpoint", str(tiny_checkpoint), "--out",
                           str(tmp_path / "warp.onnx")], capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "alignment=resample" in res.stderr and not list(tmp_path.glob("warp*"))
+
+
+def test_building_the_parser_imports_no_torch():
+    """--help and --version must answer at once: nothing heavy is imported to build the parser."""
+    res = subprocess.run([sys.executable, "-X", "importtime", "-c", "import lanegraph.cli; lanegraph.cli.build_parser()"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    lines = res.stderr.splitlines()
+    assert any(line.endswith("| lanegraph.cli") for line in lines)  # importtime did report the imports
+    heavy = [line for line in lines if re.search(r"\b(torch|torchvision|numpy|cv2|matplotlib|scipy)\b", line)]
+    assert heavy == []
+
+
+def test_version_is_the_readme_release():
+    release = re.search(r"^Release (\d+\.\d+)", (REPO / "README.md").read_text(), re.MULTILINE)
+    assert release and (__version__ == release[1] or __version__.startswith(release[1] + "."))
+
+
+def test_bench_modes_keep_their_options_and_defaults():
+    parse = build_parser().parse_args
+    for name in BENCH_MODES:  # every mode prints JSON on request
+        extra = ["--checkpoint", "x.json"] if name == "postmerge" else []
+        assert parse(["bench", name, "--json", *extra]).json
+    a = parse(["bench", "synth"])
+    assert (a.sequences, a.frames, a.width, a.height) == (2, 241, 800, 448)
+    a = parse(["bench", "synth-stats"])
+    assert (a.split, a.limit, a.markdown, a.sheet) == ("val", None, None, None)
+    a = parse(["bench", "model"])
+    assert (a.checkpoint, a.repeats) == (None, 15)
+    a = parse(["bench", "postmerge", "--checkpoint", "x.json"])
+    assert (a.data, a.limit, a.markdown) == ("synthetic:val", None, None)
+    a = parse(["bench", "paper", "--smoke"])
+    assert a.smoke and (a.out, a.record, a.markdown, a.configs) == (None, None, None, None)
+
+
+@pytest.mark.parametrize("args", [["score", "--repeats", "3"], ["synth", "--split", "val"], ["model", "--smoke"],
+                                  ["paper", "--checkpoint", "x.json"], ["postmerge", "--checkpoint", "x.json", "--frames", "3"],
+                                  ["synth-stats", "--data", "synthetic:val"], ["postmerge"], []])
+def test_a_bench_option_of_another_mode_is_refused(args, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["bench", *args])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "unrecognized arguments" in err or "required" in err
+
+
+def test_bench_paper_without_its_configs_is_one_line_and_runs_nothing(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["bench", "paper", "--smoke", "--configs", str(tmp_path / "nowhere"), "--out", str(out), "--record",
+                 str(tmp_path / "record"), "--markdown", str(tmp_path / "results.md"), "--json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "nowhere/paper-stsu.yaml" in err and "--configs DIR" in err
+    assert not out.exists() and not (tmp_path / "record").exists()
+
+
+def test_eval_takes_its_frames_from_the_checkpoint_unless_given(tiny_checkpoint, tiny_dataset, tmp_path, capsys):
+    import shutil
+
+    ck = tmp_path / "ck.json"
+    shutil.copy(tiny_checkpoint.with_suffix(".safetensors"), tmp_path / "ck.safetensors")
+    meta = json.loads(tiny_checkpoint.read_text())
+    meta["config"]["data"].update(past=0, future=2, eval_spacing_s=1.0)  # the JSON is not checksummed; the weights are
+    ck.write_text(json.dumps(meta))
+    base = ["eval", "--checkpoint", str(ck), "--data", str(tiny_dataset), "--json", "--quiet"]
+    assert main(base) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == {"past": 0, "future": 2, "spacing_s": 1.0}
+    assert main([*base, "--past", "1", "--spacing", "0.5"]) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == {"past": 1, "future": 2, "spacing_s": 0.5}
+    assert main(["eval", "--checkpoint", str(tmp_path / "model.pt"), "--data", str(tiny_dataset)]) == 2
+    assert "model.pt: not a lanegraph checkpoint" in capsys.readouterr().err
+
+
+def test_the_shipped_checkpoint_is_package_data():
+    import fnmatch
+    from importlib.resources import files
+
+    import tomllib
+
+    from lanegraph.experiments.demo import SHIPPED_CHECKPOINT
+
+    shipped = files("lanegraph.shipped")
+    assert (shipped / "synthetic.json").is_file() and (shipped / "synthetic.safetensors").is_file()
+    assert SHIPPED_CHECKPOINT == shipped / "synthetic.json"
+    # A non-editable install carries only what pyproject.toml declares as package data.
+    declared = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["lanegraph.shipped"]
+    for name in ("synthetic.json", "synthetic.safetensors"):
+        assert any(fnmatch.fnmatch(name, pattern) for pattern in declared), name
+    # Nothing in the package finds files through its own location in the repository.
+    uses = [str(p) for p in (REPO / "lanegraph").rglob("*.py") if "__file__" in p.read_text(encoding="utf-8")]
+    assert uses == []

@@ -21,6 +21,7 @@ from typing import Sequence as Seq
 import numpy as np
 import torch
 
+from lanegraph.data.batch import Sample
 from lanegraph.data.sequence_format import Sequence, open_split
 from lanegraph.errors import InputError
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
@@ -127,7 +128,7 @@ def _labelled_positions(seq) -> list[int]:
 
 
 class LaneGraphDataset(torch.utils.data.Dataset):
-    """Samples (dicts of tensors, see :meth:`__getitem__`) of every labelled frame of ``sequences``.
+    """Samples (:class:`~lanegraph.data.batch.Sample`) of every labelled frame of ``sequences``.
 
     Args:
         sequences: objects with the :class:`~lanegraph.data.sequence_format.Sequence` interface.
@@ -182,17 +183,8 @@ class LaneGraphDataset(torch.utils.data.Dataset):
             positions.append(k)
         return positions, ref, missing
 
-    def __getitem__(self, item: int) -> dict:
-        """One sample:
-
-        - ``images`` (T, 3, H, W) uint8 RGB, frames in time order; ``ref`` the reference's place in T
-        - ``K`` (T, 3, 3), ``ego_from_cam`` (4, 4), ``world_from_ego`` (T, 4, 4)
-        - ``cam_from_ref_ground`` (T, 4, 4) float64: reference cam-ground → each frame's camera (float64 so
-          that the model's sampling points match those a streaming predictor derives from the poses)
-        - ``offsets_s`` (T,) times relative to the reference
-        - ``control_points`` (G, 3, 2) metres, ``adjacency`` (G, G) bool, ``centerlines`` (Y, X) uint8
-        - ``sample_id``, ``missing`` (requested frames not available), ``labelled``
-        """
+    def __getitem__(self, item: int) -> Sample:
+        """One :class:`~lanegraph.data.batch.Sample`: the reference frame of ``index[item]`` with its window."""
         si, ref_pos = self.index[item]
         seq = self.sequences[si]
         positions, ref, missing = self.frame_positions(item)
@@ -213,53 +205,21 @@ class LaneGraphDataset(torch.utils.data.Dataset):
             graph = LaneGraph.empty(f"{seq.name}/{seq.frames[ref_pos].index}")
         cam_from_ref = cam_from_reference_ground(cam.ego_from_cam, poses, seq.frames[ref_pos].world_from_ego)
         t_ref = seq.frames[ref_pos].timestamp_s
-        return {
-            "images": torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))),
-            "K": torch.from_numpy(np.repeat(cam.K[None], len(positions), axis=0)).float(),
-            "ego_from_cam": torch.from_numpy(cam.ego_from_cam).float(),
-            "world_from_ego": torch.from_numpy(poses),
-            "cam_from_ref_ground": torch.from_numpy(cam_from_ref),
-            "offsets_s": torch.tensor([seq.frames[p].timestamp_s - t_ref for p in positions], dtype=torch.float32),
-            "ref": ref,
-            "control_points": torch.from_numpy(graph.control_points).float(),
-            "adjacency": torch.from_numpy(graph.adjacency(0.5)),
-            "centerlines": torch.from_numpy(rasterize_centerlines(graph, self.grid)),
-            "sample_id": graph.sample_id,
-            "missing": missing,
-            "labelled": labelled,
-        }
-
-
-def sample_truth(sample: dict) -> LaneGraph:
-    """The ground truth of one (uncollated) sample as a LaneGraph: its lanes, edges and sample_id."""
-    return LaneGraph(sample["control_points"].cpu().double().numpy(),
-                     edges=torch.nonzero(sample["adjacency"].cpu()).numpy(), sample_id=sample["sample_id"])
-
-
-def collate_samples(samples: list[dict]) -> dict:
-    """Batch samples with different numbers of frames: T padded to the largest, ``frame_mask`` (B, T) marks real frames.
-
-    Per-sample ground truth with different numbers of lanes stays in lists.
-    """
-    t_max = max(s["images"].shape[0] for s in samples)
-    out: dict = {}
-    for key in ("images", "K", "world_from_ego", "cam_from_ref_ground", "offsets_s"):
-        padded = []
-        for s in samples:
-            x = s[key]
-            pad = t_max - x.shape[0]
-            if pad:
-                filler = x[-1:].repeat((pad,) + (1,) * (x.dim() - 1))
-                x = torch.cat([x, torch.zeros_like(filler) if key == "images" else filler])
-            padded.append(x)
-        out[key] = torch.stack(padded)
-    out["frame_mask"] = torch.tensor([[t < s["images"].shape[0] for t in range(t_max)] for s in samples])
-    out["ego_from_cam"] = torch.stack([s["ego_from_cam"] for s in samples])
-    out["ref"] = torch.tensor([s["ref"] for s in samples])
-    out["centerlines"] = torch.stack([s["centerlines"] for s in samples])
-    for key in ("control_points", "adjacency", "sample_id", "missing", "labelled"):
-        out[key] = [s[key] for s in samples]
-    return out
+        return Sample(
+            images=torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2))),
+            K=torch.from_numpy(np.repeat(cam.K[None], len(positions), axis=0)).float(),
+            ego_from_cam=torch.from_numpy(cam.ego_from_cam).float(),
+            world_from_ego=torch.from_numpy(poses),
+            cam_from_ref_ground=torch.from_numpy(cam_from_ref),
+            offsets_s=torch.tensor([seq.frames[p].timestamp_s - t_ref for p in positions], dtype=torch.float32),
+            ref=ref,
+            control_points=torch.from_numpy(graph.control_points).float(),
+            adjacency=torch.from_numpy(graph.adjacency(0.5)),
+            centerlines=torch.from_numpy(rasterize_centerlines(graph, self.grid)),
+            sample_id=graph.sample_id,
+            missing=missing,
+            labelled=labelled,
+        )
 
 
 class SceneGroupedSampler(torch.utils.data.Sampler):

@@ -1,4 +1,4 @@
-"""The sequence dataset on disk (DESIGN §4.2): writing it, reading it back, validating it.
+"""The sequence dataset on disk (docs/design.md §4.2): writing it, reading it back, validating it.
 
 ```
 DIR/dataset.json            {"format": "lanegraph-sequences/1", "bev": {...}, "splits": {"train": [...], "val": [...]}}

@@ -151,7 +151,7 @@ def video_frames(path: str | Path, fps: float | None = None) -> Iterator[tuple[f
 
 
 def read_camera(path: str | Path):
-    """camera.json (DESIGN §4.2: K, width, height, ego_from_cam) → Camera."""
+    """camera.json (docs/design.md §4.2: K, width, height, ego_from_cam) → Camera."""
     from lanegraph.geometry.camera import Camera
     from lanegraph.graph.files import read_json_file
 

@@ -9,7 +9,6 @@ camera image beside its BEV plot over the ground truth (grey).
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -17,9 +16,10 @@ import numpy as np
 import torch
 
 from lanegraph.errors import InputError
+from lanegraph.shipped import shipped_checkpoint
 
-# The committed checkpoint (the repository's checkpoints/ folder, beside the package).
-SHIPPED_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "synthetic.json"
+# The committed checkpoint: package data (lanegraph/shipped/), so an installed lanegraph has it too.
+SHIPPED_CHECKPOINT = shipped_checkpoint()
 DEMO_SEED = 7_000_000  # far from the benchmark's seeds (train 100000+, val 200000+, test 300000+)
 
 
@@ -27,27 +27,20 @@ DEMO_SEED = 7_000_000  # far from the benchmark's seeds (train 100000+, val 2000
 def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: int = DEMO_SEED, duration_s: float = 12.0,
              progress: bool = True) -> dict:
     """Predict, score and draw a fresh synthetic clip; returns the metrics and what was written."""
-    from tqdm import tqdm
-
     from lanegraph.atomic_files import atomic_write_text
-    from lanegraph.data.dataset import (
-        FrameSampling,
-        LaneGraphDataset,
-        collate_samples,
-        sample_truth,
-    )
+    from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
     from lanegraph.data.synthetic_splits import LazySyntheticSequence
     from lanegraph.graph.files import write_lane_graphs
-    from lanegraph.inference.predict import predict_sample
+    from lanegraph.inference.predict import predict_dataset
     from lanegraph.metrics.score import score_graphs
+    from lanegraph.models.checkpoint import load_model
     from lanegraph.sim.world import SynthConfig
-    from lanegraph.training.checkpoint import load_model
     from lanegraph.viz.prediction_picture import prediction_picture, write_picture
 
     t0 = time.time()
     checkpoint = Path(checkpoint) if checkpoint is not None else SHIPPED_CHECKPOINT
     if not checkpoint.exists():
-        raise InputError(f"{checkpoint}: checkpoint not found (the shipped one lives in the repository's checkpoints/; "
+        raise InputError(f"{checkpoint}: checkpoint not found (the shipped one lives in the package, lanegraph/shipped/; "
                          "pass --checkpoint for another)")
     model, config, meta = load_model(checkpoint)
     model.eval()
@@ -58,15 +51,13 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
     pictures = out / "pictures"
     pictures.mkdir(parents=True, exist_ok=True)
     preds, truths, drawn = [], [], []
-    for i in tqdm(range(len(ds)), desc="demo", disable=not progress, file=sys.stderr):
-        raw = ds[i]
-        graph = predict_sample(model, collate_samples([raw]))
-        truth = sample_truth(raw)
+    for i, pred in enumerate(predict_dataset(model, ds, progress=progress, desc="demo")):
+        graph, truth = pred.graph, pred.sample.truth()
         preds.append(graph)
         truths.append(truth)
-        image = raw["images"][raw["ref"]].permute(1, 2, 0).numpy()
-        pic = out / "pictures" / f"{raw['sample_id'].replace('/', '_')}.png"
-        write_picture(pic, prediction_picture(image, clip.camera, graph, truth, f"t = {clip.frames[ds.index[i][1]].timestamp_s:.1f} s"))
+        pic = out / "pictures" / f"{pred.sample.sample_id.replace('/', '_')}.png"
+        title = f"t = {clip.frames[ds.index[i][1]].timestamp_s:.1f} s"
+        write_picture(pic, prediction_picture(pred.sample.reference_image(), clip.camera, graph, truth, title))
         drawn.append(pic)
     metrics = score_graphs(truths, preds)
     write_lane_graphs(out / "predictions.jsonl", preds)
@@ -143,7 +134,8 @@ def run_video_demo(out_dir: str | Path, checkpoint: str | Path | None = None, se
         raise InputError(f"{checkpoint}: checkpoint not found")
     out = Path(out_dir)
     files = write_demo_drive(out / "input", seed, duration_s)
-    result = run_video_prediction(checkpoint, files["video"], files["poses"], files["camera"], out, progress=progress)
+    result = run_video_prediction(checkpoint=checkpoint, video=files["video"], poses=files["poses"],
+                                  camera=files["camera"], out_dir=out, progress=progress)
     # A frame of the overlay video itself (read back from the MP4), two thirds through the drive.
     cap = cv2.VideoCapture(str(result["overlay"]))
     count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))

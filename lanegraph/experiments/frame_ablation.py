@@ -6,7 +6,7 @@ frames a window of ``p`` past and ``f`` future frames would read are exactly the
 window at offsets −p·spacing … +f·spacing (each offset is looked up on its own). For Ours with
 ``alignment="resample"`` the per-frame work (image encoder, warp into the frame's own BEV, residual
 block) is done once per frame and shared by all windows; the outputs equal those of nine separate
-``lanegraph eval`` runs (tested) at about half the cost.
+``lanegraph eval`` runs (tested), each frame encoded once instead of once per window.
 """
 
 from __future__ import annotations
@@ -15,43 +15,32 @@ import sys
 
 import torch
 
-from lanegraph.data.dataset import (
-    FrameSampling,
-    LaneGraphDataset,
-    collate_samples,
-    sample_truth,
-)
+from lanegraph.data.batch import Sample, collate_samples
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.inference.predict import predict_sample
+from lanegraph.inference.predict import predict_batch
 from lanegraph.metrics.score import score_graphs
 from lanegraph.models.decoding import outputs_to_lane_graphs
 from lanegraph.models.image_encoder import fit_images_to_model
 from lanegraph.models.temporal_bev import TemporalBEVModel
 
-FRAME_KEYS = ("images", "K", "world_from_ego", "cam_from_ref_ground", "offsets_s")
 
-
-def window_frames(sample: dict, past: int, future: int, spacing_s: float) -> list[int]:
-    """The places, among an uncollated sample's frames (see :class:`~lanegraph.data.dataset.LaneGraphDataset`),
-    of the frames of a window of ``past`` frames before and ``future`` after the reference."""
-    offsets = sample["offsets_s"].double() / spacing_s  # multiples of the spacing (within the lookup tolerance)
+def window_frames(sample: Sample, past: int, future: int, spacing_s: float) -> list[int]:
+    """The places, among a sample's frames, of the frames of a window of ``past`` frames before and
+    ``future`` after the reference."""
+    offsets = sample.offsets_s.double() / spacing_s  # multiples of the spacing (within the lookup tolerance)
     return [t for t, k in enumerate(offsets.tolist()) if -past - 0.5 < k < future + 0.5]
 
 
-def window_subset(sample: dict, past: int, future: int, spacing_s: float) -> dict:
-    """An uncollated sample → the same sample with only the frames of a window (see :func:`window_frames`)."""
-    keep = window_frames(sample, past, future, spacing_s)
-    out = dict(sample)
-    for key in FRAME_KEYS:
-        out[key] = sample[key][keep]
-    out["ref"] = keep.index(int(sample["ref"]))
-    return out
+def window_subset(sample: Sample, past: int, future: int, spacing_s: float) -> Sample:
+    """A sample → the same sample with only the frames of a window (see :func:`window_frames`)."""
+    return sample.with_frames(window_frames(sample, past, future, spacing_s))
 
 
-def _own_frame_maps(model: TemporalBEVModel, sample: dict) -> tuple[torch.Tensor, torch.Tensor]:
-    """A resample-alignment Ours' per-frame maps of all of an uncollated sample's frames, each in its own BEV."""
-    images, K = fit_images_to_model(sample["images"], sample["K"], model.image_size)  # (T, 3, h, w)
-    cam_from_own = model.camera_mounting(sample["cam_from_ref_ground"][None], torch.tensor([int(sample["ref"])]))
+def _own_frame_maps(model: TemporalBEVModel, sample: Sample) -> tuple[torch.Tensor, torch.Tensor]:
+    """A resample-alignment Ours' per-frame maps of all of a sample's frames, each in its own BEV."""
+    images, K = fit_images_to_model(sample.images, sample.K, model.image_size)  # (T, 3, h, w)
+    cam_from_own = model.camera_mounting(sample.cam_from_ref_ground[None], torch.tensor([sample.ref]))
     return model.own_frame_maps(images, K, cam_from_own.repeat(len(images), 1, 1))
 
 
@@ -75,12 +64,12 @@ def evaluate_frame_grid(model: torch.nn.Module, sequences: list, max_past: int =
         own = _own_frame_maps(model, raw) if shared else None
         for p, f in windows:
             if own is None:
-                preds[(p, f)].append(predict_sample(model, collate_samples([window_subset(raw, p, f, spacing_s)])))
+                preds[(p, f)].append(predict_batch(model, collate_samples([window_subset(raw, p, f, spacing_s)]))[0])
                 continue
             keep = window_frames(raw, p, f, spacing_s)
-            bev, mask = model.align_own_maps(own[0][keep], own[1][keep], raw["cam_from_ref_ground"][keep][None],
-                                             torch.tensor([keep.index(int(raw["ref"]))]))
+            bev, mask = model.align_own_maps(own[0][keep], own[1][keep], raw.cam_from_ref_ground[keep][None],
+                                             torch.tensor([keep.index(raw.ref)]))
             out = model.decode(bev[None], mask[None], torch.ones(1, len(keep), dtype=torch.bool))
-            preds[(p, f)].append(outputs_to_lane_graphs(out, sample_ids=[raw["sample_id"]])[0])
-        gts.append(sample_truth(raw))
+            preds[(p, f)].append(outputs_to_lane_graphs(out, sample_ids=[raw.sample_id])[0])
+        gts.append(raw.truth())
     return {w: score_graphs(gts, preds[w], per_sequence=per_sequence) for w in windows}, preds

@@ -16,7 +16,7 @@ checkpoint (``results/paper/in-progress``: a run longer than one sitting goes on
    frames (the one-checkpoint ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and
    Ours(3) are two of its cells), STETR(3);
 3. time each model (ms per output for T = 1, 3, 5; streaming for Ours);
-4. write ``docs/results.md`` (the table of DESIGN §1 beside the paper's numbers, the checks of the
+4. write ``docs/results.md`` (the table of docs/design.md §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
 
 ``--smoke`` runs the same pipeline with tiny models, a few steps and one sequence: it checks that
@@ -40,8 +40,8 @@ from lanegraph.config import load_config
 from lanegraph.data.dataset import cached_sequences
 from lanegraph.errors import InputError
 
-REPO = Path(__file__).resolve().parents[2]
-CONFIGS = {"stsu": "configs/paper-stsu.yaml", "stetr": "configs/paper-stetr.yaml", "ours": "configs/synthetic.yaml"}
+# Each model's training config, a file of the configs folder (the repository's configs/: --configs DIR).
+CONFIGS = {"stsu": "paper-stsu.yaml", "stetr": "paper-stetr.yaml", "ours": "synthetic.yaml"}
 # The order models are trained, evaluated and timed in, and each one's evaluations: (past, future, method);
 # "Ours(grid)" is the one-checkpoint ablation, past ∈ {0, 1, 2} × future ∈ {0, 1, 2} in one pass.
 MODELS = ("stsu", "ours", "stetr")
@@ -57,7 +57,7 @@ ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "
                ("corridor", lambda k: k["layout"] == "corridor"), ("roundabout", lambda k: k["layout"] == "roundabout"),
                ("flat ground", lambda k: not k["rolling"]), ("rolling terrain", lambda k: k["rolling"]),
                ("right-hand traffic", lambda k: not k["left_hand"]), ("left-hand traffic", lambda k: k["left_hand"]))
-# nuScenes, M-F / Detect / C-F in % (DESIGN §1).
+# nuScenes, M-F / Detect / C-F in % (docs/design.md §1).
 PAPER = {"STSU(1)": (56.7, 59.9, 55.2), "PostMerge(3)": (57.3, 59.9, 56.0), "STETR(3)": (57.2, 60.0, 61.2),
          "Ours(1)": (58.3, 60.0, 61.0), "Ours(3)": (58.8, 60.3, 61.3)}
 SMOKE_OVERRIDES = ["model.image_width=160", "model.image_height=96", "model.d_model=32", "model.n_heads=2",
@@ -66,7 +66,7 @@ SMOKE_OVERRIDES = ["model.image_width=160", "model.image_height=96", "model.d_mo
                    "model.weights=none", "model.backbone=resnet18", "optim.steps=2", "optim.warmup_steps=0",
                    "data.train_limit=2", "data.val_limit=1", "val_every=1000", "checkpoint_every=1"]
 # The full run's schedule, the same for every model: 2,000 steps validated every 500. At the configs' 3,000
-# steps the stages measured on this 2-core CPU added up to 4.2-4.3 h, over the issue's 4-hour budget.
+# steps the stages measured on the project's 2-core CPU added up to 4.2-4.3 h, over the issue's 4-hour budget.
 PAPER_OVERRIDES = ["optim.steps=2000", "val_every=500"]
 
 
@@ -84,17 +84,27 @@ class PaperSettings:
     smoke: bool = False
 
 
-def _train(name: str, out: Path, record: Path, settings: PaperSettings, progress: bool) -> dict:
+def paper_configs(configs_dir: str | Path = "configs") -> dict[str, Path]:
+    """Each model's config file in ``configs_dir``; one missing is an InputError (before anything runs)."""
+    paths = {name: Path(configs_dir) / file for name, file in CONFIGS.items()}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise InputError(f"{', '.join(missing)}: not found; run from the repository root (its configs/) or pass "
+                         "--configs DIR")
+    return paths
+
+
+def _train(name: str, config: Path, out: Path, record: Path, settings: PaperSettings, progress: bool) -> dict:
     """Train (or resume, or read back) one model; returns its checkpoint in the record and training time.
 
     Training runs in ``out/NAME`` (checkpoints with optimizer state, resumed exactly after an interruption);
     when it is done, the evaluated checkpoint (best validation M-F) goes into the record without its
     optimizer state, with the training log, and ``out/NAME`` is no longer needed.
     """
-    from lanegraph.training.checkpoint import export_model_checkpoint
+    from lanegraph.models.checkpoint import export_model_checkpoint
     from lanegraph.training.trainer import Trainer
 
-    cfg = load_config(REPO / CONFIGS[name], SMOKE_OVERRIDES if settings.smoke else PAPER_OVERRIDES)
+    cfg = load_config(config, SMOKE_OVERRIDES if settings.smoke else PAPER_OVERRIDES)
     trained_path = record / "training.json"
     trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
     if name in trained:
@@ -147,7 +157,7 @@ def keep_progress(run: Path, saved: Path) -> None:
     """Copy a training in progress into the record (``saved``), to resume exactly elsewhere: the last
     checkpoint with its optimizer state, the log and the time spent, and the best checkpoint so far
     without optimizer state (it is only evaluated). Replaces an earlier copy as a whole."""
-    from lanegraph.training.checkpoint import export_model_checkpoint
+    from lanegraph.models.checkpoint import export_model_checkpoint
 
     tmp = saved.with_name(saved.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -182,7 +192,7 @@ def restore_progress(saved: Path, run: Path) -> bool:
 
 def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, method: str = "model") -> dict:
     from lanegraph.inference.evaluate import evaluate_model
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
 
     model, _, _ = load_model(checkpoint)
     m, _ = evaluate_model(model, seqs, past, future, spacing_s, method, per_sequence=True)
@@ -199,7 +209,7 @@ def _metrics(m: dict) -> dict:
 
 def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool) -> dict:
     from lanegraph.experiments.frame_ablation import evaluate_frame_grid
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
 
     model, _, _ = load_model(checkpoint)
     grid, _ = evaluate_frame_grid(model, seqs, 2, 2, spacing_s, progress, per_sequence=True)
@@ -209,16 +219,18 @@ def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool
 def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
                         plot: str | Path = "docs/img/ablation.png", settings: PaperSettings = PaperSettings(),
                         progress: bool = True, command: str = "lanegraph bench paper",
-                        record_dir: str | Path = "results/paper") -> dict:
+                        record_dir: str | Path = "results/paper", configs_dir: str | Path = "configs") -> dict:
     """Every stage, model by model (train, evaluate, time), then the document.
 
     ``record_dir`` keeps what each finished stage measured — the evaluated checkpoints (weights only), the
     training logs and times, the evaluations and timings — and every stage found there is read back, so a
     run goes on from wherever it stopped, in a fresh clone too once the record is committed. ``out_dir``
-    holds the training runs in progress (optimizer state; not committed).
+    holds the training runs in progress (optimizer state; not committed). ``configs_dir`` holds the models'
+    configs (:data:`CONFIGS`).
     """
     from lanegraph.data.synthetic_splits import benchmark_sequences, road_kinds
 
+    configs = paper_configs(configs_dir)
     out, record = Path(out_dir), Path(record_dir)
     out.mkdir(parents=True, exist_ok=True)
     record.mkdir(parents=True, exist_ok=True)
@@ -230,7 +242,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
     trained = {}
     for name in MODELS:
-        trained[name] = _train(name, out, record, settings, progress)
+        trained[name] = _train(name, configs[name], out, record, settings, progress)
         for key, (p, f, method) in EVALUATIONS[name].items():
             if key in evals:
                 continue
@@ -273,7 +285,21 @@ def _speed(checkpoint: str, settings: PaperSettings) -> dict:
     t0 = time.time()
     ms = bench_model(checkpoint, frames=(1,) if kind == "stsu" else (1, 3, 5),
                      repeats=1 if settings.smoke else settings.speed_repeats, streaming_frames=(1, 3, 5))["ms_per_output"]
-    return {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1)}
+    return {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1), "machine": machine_description()}
+
+
+def machine_description() -> str:
+    """The machine a stage ran on, as the document names it (recorded with each timing)."""
+    import os
+    import platform
+
+    return f"{platform.machine() or 'unknown'} CPU, {os.cpu_count()} cores, torch {_torch_version()}"
+
+
+def _torch_version() -> str:
+    import torch
+
+    return torch.__version__.split("+")[0]
 
 
 def hand_written_part(text: str) -> str:
@@ -442,6 +468,9 @@ def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
 
 def results_markdown(result: dict, command: str, plot: Path) -> str:
     evals, speed, trained, s = result["evaluations"], result["speed"], result["trained"], result["settings"]
+    # The machine the timings were taken on, as each speed record names it (older records did not).
+    machine = ", ".join(sorted({v["machine"] for v in speed.values() if isinstance(v, dict) and v.get("machine")})) \
+        or "the machine that ran it"
     lines = ["# The paper's comparison on the synthetic benchmark", "",
              f"Command: `{command}`. The evaluated models (weights only), their training logs and every "
              f"measurement are in `{result['out_dir']}/` (all numbers in `results.json`); a run reads back every "
@@ -451,7 +480,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                  if s["smoke"] else ""), "",
              f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "
              f"(first {1 if s['smoke'] else s['eval_limit']} sequences, "
-             f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (DESIGN §6). "
+             f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (docs/design.md §6). "
              "The paper's numbers are on nuScenes, for orientation only: the domains differ.", "",
              "| Method | Frames | M-F | Detect | C-F | paper M-F | paper Detect | paper C-F |", "|---|---|---|---|---|---|---|---|"]
     for key in METHODS:
@@ -467,7 +496,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     if rows:
         n = rows[0]["bootstrap"]["sequences"]
         lines += ["", f"How sure each comparison is: the difference (points) with its 95 % interval from a paired "
-                  f"bootstrap over the {n} test sequences (2,000 resamples; `lanegraph/paired_bootstrap.py`), and the "
+                  f"bootstrap over the {n} test sequences (2,000 resamples; `lanegraph/metrics/bootstrap.py`), and the "
                   "share of resamples where the first method is ahead of the second by more than the margin. An "
                   "interval that contains the margin means this test set does not settle the comparison.", "",
                   "| comparison | metric | margin | difference | 95 % interval | ahead by the margin | settled |",
@@ -491,7 +520,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     if result.get("road_kinds"):
         lines += ["", "## By kind of road", "",
                   "Each method's numbers on the test sequences of each kind (sums of their per-sequence counters; "
-                  "`synthetic_benchmark.road_kinds`). Rolling terrain is where the flat-ground warp is off; a group "
+                  "`lanegraph.data.synthetic_splits.road_kinds`). Rolling terrain is where the flat-ground warp is off; a group "
                   "of a few sequences is noisy.", ""]
         for metric in ("M-F", "C-F"):
             rows = road_breakdown(evals, result["road_kinds"], metric)
@@ -503,7 +532,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
             lines.append("")
         lines.pop()
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
-              "## Training (this CPU, 2 cores)", "", f"![training]({Path('img') / 'paper-training.png'})", "",
+              f"## Training (on {machine})", "", f"![training]({Path('img') / 'paper-training.png'})", "",
               "Validation: the first sequences of `synthetic:val` every `val_every` steps; the checkpoint evaluated "
               "above is each run's best by validation M-F (the trainer's rule, the same for every model).", "",
               "| model | steps | time | validation at the last step: M-F / Detect / C-F (%) | checkpoint evaluated: "
@@ -522,7 +551,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
               f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
               f"{sec['speed'] / 60:.1f} min; summed over its invocations, work redone after an interruption counted once "
               f"({'within' if sec['total'] <= 4 * 3600 else '**over**'} the 4-hour budget)."]
-    lines += ["", "## Speed (ms per output, frames of 800×448, this CPU)", "",
+    lines += ["", f"## Speed (ms per output, frames of 800×448, on {machine})", "",
               f"Medians of {1 if s['smoke'] else s['speed_repeats']} outputs after a warm-up (`lanegraph.experiments.speed.bench_model`). "
               "`recompute` runs the model on all T frames for every output (the paper's way); `streaming` caches each "
               "frame's work (Ours: one backbone pass and ground warp per new frame). STSU sees one frame and is timed "

@@ -1,8 +1,10 @@
 """Choosing PostMerge's three thresholds on validation predictions of a single-frame model.
 
-Every frame a sample uses is predicted once, alone (its own cam-ground BEV), and cached; then each
-threshold combination merges the cached graphs of every sample and is scored with STSU's metrics.
-The choice is made by :func:`choose_thresholds`. Run on a validation split — never on test. ``lanegraph bench postmerge`` prints the table and can write it as Markdown.
+Every frame a sample uses is predicted once, alone (its own cam-ground BEV), by the one prediction
+loop (:func:`~lanegraph.inference.predict.predict_dataset` with PostMerge); then each threshold
+combination merges those graphs for every sample and is scored with STSU's metrics. The choice is
+made by :func:`choose_thresholds`. Run on a validation split — never on test. ``lanegraph bench
+postmerge`` prints the table and can write it as Markdown.
 """
 
 from __future__ import annotations
@@ -10,13 +12,10 @@ from __future__ import annotations
 import itertools
 import sys
 
-import numpy as np
 import torch
 
-from lanegraph.geometry.bev_warp import cam_from_reference_ground
-from lanegraph.geometry.cam_ground import cam_from_cam_ground
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.graph.postmerge import postmerge
+from lanegraph.graph.postmerge_settings import PostMergeThresholds
 from lanegraph.metrics.score import score_graphs
 
 DEFAULT_GRID = {"prob": (0.3, 0.5, 0.7), "direction": (0.8, 0.9, 0.95), "distance_m": (0.25, 0.5, 0.75, 1.5)}
@@ -30,54 +29,34 @@ def tune_postmerge(checkpoint: str, data: str = "synthetic:val", limit: int | No
     from tqdm import tqdm
 
     from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, open_sequences
-    from lanegraph.models.decoding import outputs_to_lane_graphs
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.inference.predict import predict_dataset
+    from lanegraph.models.checkpoint import load_model
 
     grid = grid or DEFAULT_GRID
     model, _, _ = load_model(checkpoint)
-    model.eval()
-    seqs = open_sequences(data, "val", limit)
-    ds = LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))
-    cache: dict[tuple[int, int], LaneGraph] = {}
-    samples = []  # (frame graphs, transforms into the reference, reference index, ground truth)
-    for i in tqdm(range(len(ds)), desc="postmerge: single-frame predictions", disable=not progress, file=sys.stderr):
-        si, ref_pos = ds.index[i]
-        seq = seqs[si]
-        positions, ref, _ = ds.frame_positions(i)
-        cam = seq.camera
-        own = cam_from_cam_ground(cam)
-        K = torch.from_numpy(cam.K).float()[None, None]
-        pose = torch.from_numpy(own).float()[None, None]
-        graphs = []
-        for p in positions:
-            if (si, p) not in cache:
-                image = torch.from_numpy(np.ascontiguousarray(seq.image(p).transpose(2, 0, 1)))[None, None]
-                cache[(si, p)] = outputs_to_lane_graphs(model(image, K, pose))[0]
-            graphs.append(cache[(si, p)])
-        poses = np.stack([seq.frames[p].world_from_ego for p in positions])
-        cam_from_ref = cam_from_reference_ground(cam.ego_from_cam, poses, seq.frames[ref_pos].world_from_ego)
-        rel = [np.linalg.inv(c) @ own for c in cam_from_ref]  # frame's cam-ground → reference cam-ground
-        label = seq.label(ref_pos)
-        samples.append((graphs, rel, ref, LaneGraph(label.control_points, edges=np.argwhere(label.adjacency(0.5)),
-                                                   sample_id=label.sample_id)))
-    truths = [s[3] for s in samples]
+    ds = LaneGraphDataset(open_sequences(data, "val", limit), FrameSampling(past, future, spacing_s=spacing_s))
+    # Each frame predicted alone once (predict_dataset shares a frame between the samples that use it);
+    # every threshold combination then re-merges the same single-frame graphs.
+    predictions = list(predict_dataset(model, ds, "postmerge", progress=progress,
+                                       desc="postmerge: single-frame predictions"))
+    truths = [p.sample.truth() for p in predictions]
+    frames = [p.frames for p in predictions]
 
-    def named(g: LaneGraph, sid: str) -> LaneGraph:
-        g.sample_id = sid
-        return g
+    def alone(f, sid: str) -> LaneGraph:
+        g = f.graphs[f.ref_index]
+        return LaneGraph(g.control_points, g.scores, g.edges, g.edge_scores, sample_id=sid)
 
-    single = score_graphs(truths, [named(LaneGraph(s[0][s[2]].control_points, s[0][s[2]].scores, s[0][s[2]].edges,
-                                                   s[0][s[2]].edge_scores), s[3].sample_id) for s in samples])
+    single = score_graphs(truths, [alone(f, t.sample_id) for f, t in zip(frames, truths)])
     rows = []
     combos = list(itertools.product(grid["prob"], grid["direction"], grid["distance_m"]))
     for prob, direction, dist in tqdm(combos, desc="postmerge: thresholds", disable=not progress, file=sys.stderr):
-        merged = [named(postmerge(g, r, ref, prob, direction, dist), t.sample_id) for g, r, ref, t in samples]
-        m = score_graphs(truths, merged)
+        thresholds = PostMergeThresholds(prob, direction, dist)
+        m = score_graphs(truths, [f.merged(thresholds, t.sample_id) for f, t in zip(frames, truths)])
         rows.append({"prob": prob, "direction": direction, "distance_m": dist,
                      **{k: m[k] for k in ("M-F", "Detect", "C-F")}})
     best = choose_thresholds(rows)
     return {"rows": rows, "best": best, "single_frame": {k: single[k] for k in ("M-F", "Detect", "C-F")},
-            "samples": len(samples), "data": data, "limit": limit,
+            "samples": len(predictions), "data": data, "limit": limit,
             "frames": {"past": past, "future": future, "spacing_s": spacing_s}, "checkpoint": str(checkpoint)}
 
 

@@ -106,7 +106,7 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
     backbone pass plus re-aligning T cached maps; ``max_abs_diff`` is the largest difference of
     control points between the two ways on the same frames (T = 3). Frames of the synthetic
     benchmark's size, resized inside the model as in evaluation; medians of ``repeats`` runs after a
-    warm-up. Without a checkpoint, the shipped one (``checkpoints/synthetic.json``) is timed.
+    warm-up. Without a checkpoint, the shipped one (``lanegraph/shipped/synthetic.json``, package data) is timed.
     """
     import numpy as np
     import torch
@@ -114,7 +114,7 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
     from lanegraph.experiments.demo import SHIPPED_CHECKPOINT
     from lanegraph.geometry.camera import Camera
     from lanegraph.geometry.rigid_transform import make_rigid, rotation_from_rpy
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
     from lanegraph.viz.example_scene import nuscenes_like_camera
 
     model, config, _ = load_model(checkpoint or SHIPPED_CHECKPOINT, device)
@@ -133,16 +133,23 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
             torch.cuda.synchronize()
 
     def recompute(t: int, last: int):
+        from lanegraph.data.batch import Sample, collate_samples
         from lanegraph.geometry.bev_warp import cam_from_reference_ground
-        from lanegraph.inference.predict import predict_sample
+        from lanegraph.inference.predict import predict_batch
 
         idx = list(range(last - t + 1, last + 1))
-        cam_from_ref = cam_from_reference_ground(camera.ego_from_cam, np.stack([poses[i] for i in idx]), poses[last])
-        sample = {"images": torch.from_numpy(np.stack([images[i] for i in idx]).transpose(0, 3, 1, 2).copy())[None].to(device),
-                  "K": torch.from_numpy(np.repeat(camera.K[None], t, 0)).float()[None].to(device),
-                  "cam_from_ref_ground": torch.from_numpy(cam_from_ref)[None].to(device),  # float64 as datasets give it
-                  "frame_mask": None, "ref": torch.tensor([t - 1], device=device), "sample_id": ["bench"]}
-        return predict_sample(model, sample)
+        world_from_ego = np.stack([poses[i] for i in idx])
+        sample = Sample(images=torch.from_numpy(np.stack([images[i] for i in idx]).transpose(0, 3, 1, 2).copy()),
+                        K=torch.from_numpy(np.repeat(camera.K[None], t, 0)).float(),
+                        ego_from_cam=torch.from_numpy(camera.ego_from_cam).float(),
+                        world_from_ego=torch.from_numpy(world_from_ego),
+                        # float64 as datasets give it
+                        cam_from_ref_ground=torch.from_numpy(cam_from_reference_ground(camera.ego_from_cam,
+                                                                                       world_from_ego, poses[last])),
+                        offsets_s=torch.arange(-t + 1, 1, dtype=torch.float32) / rate, ref=t - 1,
+                        control_points=torch.zeros(0, 3, 2), adjacency=torch.zeros(0, 0, dtype=torch.bool),
+                        centerlines=torch.zeros(1, 1, dtype=torch.uint8), sample_id="bench", labelled=False)
+        return predict_batch(model, collate_samples([sample]).to(device))[0]
 
     ms: dict[str, dict[str, float]] = {"recompute": {}}
     with torch.no_grad():
@@ -200,7 +207,7 @@ def _onnxruntime_ms(checkpoint, frames: tuple[int, ...], repeats: int) -> dict[s
     import numpy as np
 
     from lanegraph.inference.onnx_export import _example_inputs, export_onnx
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
 
     model, _, _ = load_model(checkpoint)
     model.eval()

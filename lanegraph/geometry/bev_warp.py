@@ -1,6 +1,6 @@
 """Warping image-plane feature maps onto the ground, into the BEV grid of any reference frame.
 
-This is the first half of the proposed method's temporal aggregation (DESIGN §1–2): every
+This is the first half of the proposed method's temporal aggregation (docs/design.md §1–2): every
 frame's features are sampled at the pixels where that frame's camera sees the ground cells of
 the *reference* frame's BEV grid, assuming a flat ground (the reference cam-ground plane y = 0).
 

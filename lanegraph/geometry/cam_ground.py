@@ -1,6 +1,6 @@
 """The cam-ground frame of a camera and the flat-ground homography between image and ground.
 
-Convention (DESIGN §3): the cam-ground frame lies on the ground plane (ego z = 0) below the
+Convention (docs/design.md §3): the cam-ground frame lies on the ground plane (ego z = 0) below the
 camera. Origin: the ground point under the camera centre. Axes: z = the camera's optical axis
 projected on the ground (forward), x = right, y = down (so the frame is right-handed and equals
 the camera frame with its pitch and roll removed). Ground points have y = 0, and BEV coordinates

@@ -123,7 +123,7 @@ class Camera:
 
     # ------------------------------------------------------------ file format
     def to_dict(self) -> dict:
-        """The ``camera.json`` object of the sequence format (DESIGN §4.2)."""
+        """The ``camera.json`` object of the sequence format (docs/design.md §4.2)."""
         return {
             "K": self.K.tolist(),
             "width": self.width,

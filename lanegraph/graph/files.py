@@ -1,6 +1,6 @@
 """Reading and writing lane-graph files: one JSON object (``.json``) or JSON Lines (``.jsonl``).
 
-Readers validate everything (DESIGN §4.1) and raise :class:`InputError` with the file, the line
+Readers validate everything (docs/design.md §4.1) and raise :class:`InputError` with the file, the line
 and the field at fault; writers are atomic.
 """
 

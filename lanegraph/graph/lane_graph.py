@@ -3,7 +3,7 @@
 Convention: coordinates are metres (x right, z forward) in the cam-ground BEV frame of the
 reference camera (see :mod:`lanegraph.geometry.cam_ground`). Every lane runs start → end in the direction
 of travel. Edge (i, j, p): the end of lane i connects to the start of lane j with probability p.
-The JSON object of DESIGN §4.1 is :meth:`LaneGraph.to_dict` / :meth:`LaneGraph.from_dict`.
+The JSON object of docs/design.md §4.1 is :meth:`LaneGraph.to_dict` / :meth:`LaneGraph.from_dict`.
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ class LaneGraph:
 
     # ------------------------------------------------------------- JSON
     def to_dict(self) -> dict:
-        """The JSON object of DESIGN §4.1 (floats written exactly)."""
+        """The JSON object of docs/design.md §4.1 (floats written exactly)."""
         lanes = []
         for i in range(len(self)):
             lane: dict[str, Any] = {"control_points": self.control_points[i].tolist(), "score": float(self.scores[i])}
@@ -139,7 +139,7 @@ class LaneGraph:
 
     @classmethod
     def from_dict(cls, data: object, source: str = "lane graph") -> "LaneGraph":
-        """Parse and validate a DESIGN §4.1 object; errors name ``source`` and the field."""
+        """Parse and validate a docs/design.md §4.1 object; errors name ``source`` and the field."""
         if not isinstance(data, dict):
             raise InputError(f"{source}: expected a JSON object, got {type(data).__name__}")
         where = source

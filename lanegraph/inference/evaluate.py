@@ -2,29 +2,16 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import torch
 
-from lanegraph.data.dataset import (
-    FrameSampling,
-    LaneGraphDataset,
-    cached_sequences,
-    collate_samples,
-    open_sequences,
-    sample_truth,
-)
-from lanegraph.errors import InputError
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, cached_sequences, open_sequences
 from lanegraph.graph.files import write_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.inference.predict import (
-    PostMergeThresholds,
-    predict_postmerge,
-    predict_sample,
-)
+from lanegraph.inference.predict import PostMergeThresholds, predict_dataset
 from lanegraph.metrics.score import score_graphs
-from lanegraph.training.checkpoint import load_model
+from lanegraph.models.checkpoint import load_model
 
 
 @torch.no_grad()
@@ -57,16 +44,9 @@ def evaluate_model(model: torch.nn.Module, sequences: list, past: int = 1, futur
     """Every labelled frame of ``sequences`` predicted (by the model or by PostMerge) and scored:
     (STSU's metrics with the strict variant — and each sequence's counters with ``per_sequence``, see
     :func:`~lanegraph.metrics.score.score_graphs` —, the predictions)."""
-    from tqdm import tqdm
-
-    if method not in ("model", "postmerge"):
-        raise InputError(f"--method: expected model or postmerge, got {method!r}")
-    model.eval()
     ds = LaneGraphDataset(sequences, FrameSampling(past, future, spacing_s=spacing_s))
     preds, gts = [], []
-    for i in tqdm(range(len(ds)), desc="eval", disable=not progress, file=sys.stderr):
-        raw = ds[i]
-        s = collate_samples([raw])
-        preds.append(predict_sample(model, s) if method == "model" else predict_postmerge(model, s, postmerge_thresholds))
-        gts.append(sample_truth(raw))
+    for pred in predict_dataset(model, ds, method, postmerge_thresholds, progress=progress, desc="eval"):
+        preds.append(pred.graph)
+        gts.append(pred.sample.truth())
     return score_graphs(gts, preds, per_sequence=per_sequence), preds

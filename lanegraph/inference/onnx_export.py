@@ -60,7 +60,7 @@ def _example_inputs(model, frames: int):
 
 def export_onnx(checkpoint: str | Path, out: str | Path, frames: int = 3) -> dict[str, Path]:
     """Write ``out`` (aggregation + heads for ``frames`` frames) and ``out``'s ``.encoder.onnx`` sibling."""
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
 
     try:
         import onnx  # noqa: F401
@@ -100,7 +100,7 @@ def onnx_parity(checkpoint: str | Path, files: dict[str, Path], frames: int = 3,
     """Largest absolute difference between ONNX Runtime and PyTorch over both graphs, on random inputs."""
     import onnxruntime as ort
 
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
 
     model, _, _ = load_model(checkpoint)
     model.eval()

@@ -1,11 +1,14 @@
 """Running a trained model: one lane graph per reference frame, by the model or by PostMerge.
 
-- :func:`predict_sample` — a collated sample (one reference frame with its past and future frames)
-  → the model's lane graph of the reference frame (every query and every pair, with scores).
-- :func:`predict_postmerge` — the same sample, but each frame predicted on its own by a
-  single-frame model and the graphs merged into the reference frame (the paper's PostMerge).
-- :func:`open_prediction_input` — what ``lanegraph predict --input`` accepts: a §4.2 dataset, one
-  sequence folder, or a folder of images with ``camera.json`` and ``poses.jsonl``.
+- :func:`predict_batch` — a :class:`~lanegraph.data.batch.Batch` → the model's lane graph of each
+  sample's reference frame (every query and every pair, with scores).
+- :func:`predict_frames` / :func:`predict_postmerge` — each frame of a one-sample batch predicted on
+  its own by a single-frame model, and those graphs merged into the reference frame (the paper's
+  PostMerge).
+- :func:`predict_dataset` — the one prediction loop: every sample of a dataset, by either method.
+  ``lanegraph eval``, ``lanegraph predict``, the trainer's validation and PostMerge tuning use it.
+- :func:`run_prediction` — ``lanegraph predict --input``: a §4.2 dataset, one sequence folder, or a
+  folder of images with ``camera.json`` and ``poses.jsonl`` → lane graphs and pictures.
 """
 
 from __future__ import annotations
@@ -13,63 +16,129 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator, Sequence
 
 import numpy as np
 import torch
 
+from lanegraph.data.batch import Batch, Sample, collate_samples
 from lanegraph.errors import InputError
 from lanegraph.geometry.cam_ground import cam_from_cam_ground
 from lanegraph.geometry.camera import Camera
 from lanegraph.graph.lane_graph import LaneGraph
 from lanegraph.graph.postmerge import postmerge
+from lanegraph.graph.postmerge_settings import PostMergeThresholds
 from lanegraph.models.decoding import outputs_to_lane_graphs
 
-
-@dataclass(frozen=True)
-class PostMergeThresholds:
-    """PostMerge's thresholds; the defaults were chosen on synthetic validation data (docs/postmerge.md)."""
-
-    prob: float = 0.3
-    direction: float = 0.95
-    distance_m: float = 1.5
+METHODS = ("model", "postmerge")
 
 
 @torch.no_grad()
-def predict_sample(model: torch.nn.Module, sample: dict) -> LaneGraph:
-    """A collated batch of one sample → the model's lane graph of its reference frame (cam-ground BEV, metres)."""
-    out = model(sample["images"], sample["K"], sample["cam_from_ref_ground"], sample["frame_mask"], ref=sample["ref"])
-    return outputs_to_lane_graphs(out, sample_ids=sample["sample_id"])[0]
+def predict_batch(model: torch.nn.Module, batch: Batch) -> list[LaneGraph]:
+    """A batch → the model's lane graph of each sample's reference frame (cam-ground BEV, metres)."""
+    out = model(batch.images, batch.K, batch.cam_from_ref_ground, batch.frame_mask, ref=batch.ref)
+    return outputs_to_lane_graphs(out, sample_ids=batch.sample_id)
+
+
+@dataclass
+class FramePredictions:
+    """Each frame of one sample predicted alone: ``graphs[t]`` in frame t's own cam-ground BEV,
+    ``ref_from_frame[t]`` (4, 4) carrying it into the reference's, ``ref_index`` the reference's place."""
+
+    graphs: list[LaneGraph]
+    ref_from_frame: list[np.ndarray]
+    ref_index: int
+
+    def merged(self, thresholds: PostMergeThresholds, sample_id: str) -> LaneGraph:
+        """PostMerge of these graphs into the reference frame."""
+        graph = postmerge(self.graphs, self.ref_from_frame, self.ref_index, thresholds.prob, thresholds.direction,
+                          thresholds.distance_m)
+        graph.sample_id = sample_id
+        return graph
 
 
 @torch.no_grad()
-def predict_postmerge(model: torch.nn.Module, sample: dict, thresholds: PostMergeThresholds = PostMergeThresholds()) -> LaneGraph:
-    """Each frame of a collated one-sample batch predicted alone, then merged into the reference frame.
+def predict_frames(model: torch.nn.Module, batch: Batch, known: Sequence[LaneGraph | None] | None = None
+                   ) -> FramePredictions:
+    """Each real frame of a one-sample batch predicted alone by a single-frame model.
 
-    Frame t's prediction lies in its own cam-ground frame; ``inv(cam_from_ref_ground[t]) @
-    cam_from_cam_ground`` carries it into the reference one.
+    ``known[t]`` (if given and not None) is frame t's graph from an earlier sample that used the same
+    frame: it is taken instead of predicting the frame again. Frame t's prediction lies in its own
+    cam-ground frame; ``inv(cam_from_ref_ground[t]) @ cam_from_cam_ground`` carries it into the
+    reference one.
     """
-    mask = sample["frame_mask"][0]
-    frames = torch.nonzero(mask).flatten()
-    cam_from_own = torch.from_numpy(_cam_from_own_ground(sample["ego_from_cam"][0])).to(sample["K"].dtype)
-    t = len(frames)
-    images = sample["images"][0, frames][:, None]  # (T, 1, 3, H, W): T one-frame samples
-    K = sample["K"][0, frames][:, None]
-    own = cam_from_own.expand(t, 1, 4, 4)
-    out = model(images, K, own)
-    graphs = outputs_to_lane_graphs(out, sample_ids=[sample["sample_id"][0]] * t)
-    rel = [np.linalg.inv(sample["cam_from_ref_ground"][0, f].double().numpy()) @ cam_from_own.double().numpy()
-           for f in frames.tolist()]
-    ref = int(sample["ref"][0])
-    ref_index = frames.tolist().index(ref)
-    merged = postmerge(graphs, rel, ref_index, thresholds.prob, thresholds.direction, thresholds.distance_m)
-    merged.sample_id = sample["sample_id"][0]
-    return merged
+    if len(batch) != 1:
+        raise ValueError(f"predict_frames: expected a batch of one sample, got {len(batch)}")
+    mask = batch.frame_mask[0] if batch.frame_mask is not None else torch.ones(batch.images.shape[1], dtype=torch.bool)
+    frames = torch.nonzero(mask).flatten().tolist()
+    cam_from_own = torch.from_numpy(_cam_from_own_ground(batch.ego_from_cam[0])).to(batch.K.dtype)
+    graphs: list[LaneGraph | None] = [known[t] if known is not None and t < len(known) else None for t in frames]
+    todo = [k for k, g in enumerate(graphs) if g is None]
+    if todo:
+        idx = [frames[k] for k in todo]
+        images = batch.images[0, idx][:, None]  # (N, 1, 3, H, W): N one-frame samples
+        K = batch.K[0, idx][:, None]
+        out = model(images, K, cam_from_own.expand(len(idx), 1, 4, 4))
+        for k, g in zip(todo, outputs_to_lane_graphs(out, sample_ids=[batch.sample_id[0]] * len(idx))):
+            graphs[k] = g
+    own = cam_from_own.double().numpy()
+    rel = [np.linalg.inv(batch.cam_from_ref_ground[0, f].double().numpy()) @ own for f in frames]
+    return FramePredictions(graphs, rel, frames.index(int(batch.ref[0])))
+
+
+@torch.no_grad()
+def predict_postmerge(model: torch.nn.Module, batch: Batch,
+                      thresholds: PostMergeThresholds = PostMergeThresholds()) -> LaneGraph:
+    """Each frame of a one-sample batch predicted alone, then merged into the reference frame."""
+    return predict_frames(model, batch).merged(thresholds, batch.sample_id[0])
 
 
 def _cam_from_own_ground(ego_from_cam: torch.Tensor) -> np.ndarray:
     """A frame's camera from its own cam-ground frame (4, 4)."""
     cam = Camera(np.eye(3), 1, 1, ego_from_cam.double().numpy())
     return cam_from_cam_ground(cam)
+
+
+@dataclass
+class Prediction:
+    """One sample and its predicted graph; ``frames`` (PostMerge only) the single-frame graphs it merged."""
+
+    sample: Sample
+    graph: LaneGraph
+    frames: FramePredictions | None = None
+
+
+def predict_dataset(model: torch.nn.Module, dataset, method: str = "model",
+                    thresholds: PostMergeThresholds = PostMergeThresholds(), device: torch.device | str | None = None,
+                    progress: bool = False, desc: str = "predict") -> Iterator[Prediction]:
+    """Every sample of ``dataset`` (a :class:`~lanegraph.data.dataset.LaneGraphDataset`) predicted, in order.
+
+    ``method`` "model" gives all of a sample's frames to the model; "postmerge" predicts each frame
+    alone and merges the graphs with ``thresholds`` (a frame shared by consecutive samples of a
+    sequence is predicted once). Samples go through the model one at a time (batch 1: the kernels,
+    and so the numbers, do not depend on what else is in the batch).
+    """
+    from tqdm import tqdm
+
+    if method not in METHODS:
+        raise InputError(f"--method: expected model or postmerge, got {method!r}")
+    model.eval()
+    seen: tuple[int, dict[int, LaneGraph]] = (-1, {})  # (sequence, {frame position: its own graph})
+    for i in tqdm(range(len(dataset)), desc=desc, disable=not progress, file=sys.stderr):
+        sample = dataset[i]
+        batch = collate_samples([sample])
+        if device is not None:
+            batch = batch.to(device)
+        if method == "model":
+            yield Prediction(sample, predict_batch(model, batch)[0])
+            continue
+        si = dataset.index[i][0]
+        positions = dataset.frame_positions(i)[0]
+        if seen[0] != si:  # samples come sequence by sequence: keep only this one's frames
+            seen = (si, {})
+        frames = predict_frames(model, batch, [seen[1].get(p) for p in positions])
+        seen[1].update(zip(positions, frames.graphs))
+        yield Prediction(sample, frames.merged(thresholds, sample.sample_id), frames)
 
 
 def open_prediction_input(path: str | Path, split: str | None = None) -> list:
@@ -121,20 +190,13 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     Frame spacing defaults to the checkpoint's evaluation setting. Where the input has labels, the
     predictions are also scored (returned under ``metrics``).
     """
-    from tqdm import tqdm
-
-    from lanegraph.data.dataset import (
-        FrameSampling,
-        LaneGraphDataset,
-        collate_samples,
-        sample_truth,
-    )
+    from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
     from lanegraph.graph.files import write_lane_graphs
     from lanegraph.metrics.score import score_graphs
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
     from lanegraph.viz.prediction_picture import prediction_picture, write_picture
 
-    if method not in ("model", "postmerge"):
+    if method not in METHODS:
         raise InputError(f"--method: expected model or postmerge, got {method!r}")
     model, config, _ = load_model(checkpoint)
     model.eval()
@@ -152,22 +214,18 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     preds, truths = [], []
     step = max(1, int(np.ceil(len(ds) / max_pictures))) if max_pictures > 0 else 0
     written, short = 0, 0
-    for i in tqdm(range(len(ds)), desc="predict", disable=not progress, file=sys.stderr):
-        raw = ds[i]
-        short += raw["missing"] > 0  # the model runs on the frames it has
-        s = collate_samples([raw])
-        graph = predict_sample(model, s) if method == "model" else predict_postmerge(model, s)
+    for i, pred in enumerate(predict_dataset(model, ds, method, progress=progress)):
+        sample, graph = pred.sample, pred.graph
+        short += sample.missing > 0  # the model runs on the frames it has
         preds.append(graph)
         truth = None
-        if raw["labelled"]:
-            truth = sample_truth(raw)
+        if sample.labelled:
+            truth = sample.truth()
             truths.append((truth, graph))
         if step and i % step == 0 and written < max_pictures:
-            si, pos = ds.index[i]
-            seq = seqs[si]
-            image = raw["images"][raw["ref"]].permute(1, 2, 0).numpy()
-            name = raw["sample_id"].replace("/", "_")
-            write_picture(pictures / f"{name}.png", prediction_picture(image, seq.camera, graph, truth, raw["sample_id"]))
+            seq = seqs[ds.index[i][0]]
+            picture = prediction_picture(sample.reference_image(), seq.camera, graph, truth, sample.sample_id)
+            write_picture(pictures / f"{sample.sample_id.replace('/', '_')}.png", picture)
             written += 1
     write_lane_graphs(out / "predictions.jsonl", preds)
     result = {"samples": len(preds), "pictures": written, "predictions": str(out / "predictions.jsonl"),

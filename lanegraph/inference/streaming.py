@@ -2,8 +2,8 @@
 
 :class:`StreamingPredictor` keeps, per frame, the model's own-BEV map (image encoder → ground warp
 into the frame's own cam-ground BEV → residual block, :meth:`TemporalBEVModel.own_frame_maps`) and
-its pose. An output for a reference frame resamples the cached maps of the frames it uses into the
-reference's BEV and decodes them — the same computation as the model's forward with
+its pose. An output for a reference frame re-aligns the cached maps of the frames it uses into the
+reference's BEV (:meth:`TemporalBEVModel.align_own_maps`, as the model's forward does) and decodes them — the same computation as the model's forward with
 ``alignment="resample"``, so the outputs are the recomputed ones. Causal use (``future=0``) gives
 the graph of the newest frame; with ``future = L`` the graph of the frame L spacings back.
 Memory: only the frames the window can still use are kept.
@@ -18,10 +18,10 @@ import numpy as np
 import torch
 
 from lanegraph.errors import InputError
-from lanegraph.geometry.bev_warp import resample_bev
-from lanegraph.geometry.cam_ground import cam_from_cam_ground, ego_from_cam_ground
+from lanegraph.geometry.bev_warp import cam_from_reference_ground
+from lanegraph.geometry.cam_ground import cam_from_cam_ground
 from lanegraph.geometry.camera import Camera
-from lanegraph.geometry.rigid_transform import check_rigid, compose, invert_rigid
+from lanegraph.geometry.rigid_transform import check_rigid
 from lanegraph.graph.lane_graph import LaneGraph
 from lanegraph.models.decoding import outputs_to_lane_graphs
 from lanegraph.models.image_encoder import fit_images_to_model
@@ -58,7 +58,6 @@ class StreamingPredictor:
         self.past, self.future, self.spacing_s = past, future, spacing_s
         # Geometry stays float64 (as a recompute given float64 poses keeps it): the same sampling points.
         self._cam_from_ground = torch.from_numpy(cam_from_cam_ground(camera))
-        self._ego_from_ground = ego_from_cam_ground(camera.ego_from_cam)  # as cam_from_reference_ground has it
         self._frames: deque[_Frame] = deque()
         self._dt: float | None = None
         self.backbone_passes = 0
@@ -108,11 +107,13 @@ class StreamingPredictor:
             f = ref if k == 0 else self._nearest(ref.timestamp_s + k * self.spacing_s)
             if f is not None and all(f is not c for c in chosen):  # a frame counts once (as recompute does)
                 chosen.append(f)
-        world_from_ref_ground = compose(ref.world_from_ego, self._ego_from_ground)
-        own_from_ref = np.stack([invert_rigid(compose(f.world_from_ego, self._ego_from_ground)) @ world_from_ref_ground
-                                 for f in chosen])
-        bev, mask = resample_bev(torch.cat([f.bev for f in chosen]), torch.cat([f.mask for f in chosen]),
-                                 torch.from_numpy(own_from_ref), self.model.fov_grid)
+        # The geometry a dataset sample of these frames carries, re-aligned by the model's own method:
+        # the same numbers as the model's forward on those frames.
+        cam_from_ref = cam_from_reference_ground(self.camera.ego_from_cam, np.stack([f.world_from_ego for f in chosen]),
+                                                 ref.world_from_ego)
+        ref_place = next(k for k, f in enumerate(chosen) if f is ref)
+        bev, mask = self.model.align_own_maps(torch.cat([f.bev for f in chosen]), torch.cat([f.mask for f in chosen]),
+                                              torch.from_numpy(cam_from_ref)[None], torch.tensor([ref_place]))
         out = self.model.decode(bev[None], mask[None])
         graph = outputs_to_lane_graphs(out)[0]
         graph.extras["timestamp_s"] = ref.timestamp_s

@@ -22,7 +22,7 @@ def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str |
 
     from lanegraph.graph.files import write_lane_graphs
     from lanegraph.inference.streaming import StreamingPredictor
-    from lanegraph.training.checkpoint import load_model
+    from lanegraph.models.checkpoint import load_model
     from lanegraph.viz.prediction_picture import prediction_picture
 
     model, config, _ = load_model(checkpoint)

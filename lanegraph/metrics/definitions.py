@@ -18,7 +18,7 @@ CURVE_BASIS = bernstein_basis(3, np.linspace(0.0, 1.0, N_POINTS))  # (100, 3): c
 
 def summarize(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, detected: int, gt_lanes: int, c_tp: int, c_fp: int,
               c_fn: int, samples: int) -> dict:
-    """Counters → M-F, Detect, C-F and their parts (the formulas of DESIGN §6, shared by both variants)."""
+    """Counters → M-F, Detect, C-F and their parts (the formulas of docs/design.md §6.3, shared by both variants)."""
     p = tp / (tp + fp + 1e-4)
     r = tp / (tp + fn + 1e-4)
     mp, mr = float(p.mean()), float(r.mean())

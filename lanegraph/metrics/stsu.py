@@ -1,6 +1,6 @@
 """The reference metrics of STSU and the paper: M-F, Detect and C-F, accumulated over a dataset.
 
-Definitions (DESIGN §6, reproduced exactly, quirks included):
+Definitions (docs/design.md §6.3, reproduced exactly, quirks included):
 
 1. Coordinates are STSU's normalised BEV: x_n = (x + 25)/50, y_n = (50 − z)/49 (for the default
    target grid). Predicted lanes with existence > ``exist_thresh`` (0.3) are kept. Every kept curve
@@ -104,7 +104,7 @@ class STSUMetrics:
         self.c_fn += int((gt_adj & ~found).sum())
 
     def compute(self) -> dict:
-        """The metrics as fractions (keys of DESIGN §5) plus per-threshold precision and recall."""
+        """The metrics as fractions (keys of docs/design.md §5) plus per-threshold precision and recall."""
         return summarize(self.tp, self.fp, self.fn, self.detected, self.gt_lanes, self.c_tp, self.c_fp, self.c_fn,
                          self.samples)
 

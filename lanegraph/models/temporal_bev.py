@@ -1,4 +1,4 @@
-"""Ours: early temporal aggregation in BEV (DESIGN §1–2), for any number of frames at any offsets.
+"""Ours: early temporal aggregation in BEV (docs/design.md §1–2), for any number of frames at any offsets.
 
 Per frame: image encoder → ground warp into the reference frame's FOV grid (with its visibility
 mask) → a residual block. Over frames: element-wise max (or mean) of the visible cells. Then a BEV

@@ -1,4 +1,4 @@
-"""Rendering a synthetic scene into a camera image (numpy + OpenCV, about 10 ms a frame).
+"""Rendering a synthetic scene into a camera image (numpy + OpenCV; `lanegraph bench synth` times it).
 
 Ground: the scene's painted ground raster is warped into the image with the ground homography,
 from a coarser pyramid level the farther the ground is (so distant asphalt does not shimmer),

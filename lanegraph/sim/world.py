@@ -7,7 +7,7 @@ flat-ground warp with the recorded camera is never exact), buildings, trees, par
 vehicles, light and camera response. Frames are rendered on demand.
 
 Frames: 12 Hz like nuScenes' cameras; every 6th frame (2 Hz) is a labelled keyframe. Labels are
-DESIGN §4.1 lane graphs in the *recorded* camera's cam-ground frame: lanes clipped to the target
+docs/design.md §4.1 lane graphs in the *recorded* camera's cam-ground frame: lanes clipped to the target
 area and to the camera's horizontal field of view, pieces shorter than 10 cells dropped, fitted
 with 3 control points, edges from the network.
 """

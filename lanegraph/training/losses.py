@@ -1,6 +1,6 @@
 """The training losses of every model: named, unweighted terms; the weights are applied outside.
 
-Terms (DESIGN §6, STSU's): ``class`` (3-way cross-entropy, no-object weight 0.3), ``control_l1``
+Terms (docs/design.md §6.2, STSU's): ``class`` (3-way cross-entropy, no-object weight 0.3), ``control_l1``
 (control points), ``chamfer`` (50 sampled points of both curves), ``endpoints`` (L1 on the curves'
 end points), ``assoc`` (edge BCE among matched queries, positive weight 3) and ``end_to_start``
 (connected ends pulled together, unconnected ones pushed beyond 0.05). Everything is in the
@@ -13,12 +13,10 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from lanegraph.config import DEFAULT_LOSS_WEIGHTS, OptimConfig
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.geometry.bezier import evaluate_bezier
 from lanegraph.training.matcher import LaneMatcher
-
-DEFAULT_LOSS_WEIGHTS = {"class": 3.0, "control_l1": 3.0, "chamfer": 3.0, "endpoints": 1.0, "assoc": 2.0,
-                        "end_to_start": 1.0}
 
 
 def normalize_targets(control_points_m: torch.Tensor, grid: BEVGrid = TARGET_GRID) -> torch.Tensor:
@@ -86,6 +84,12 @@ class LaneGraphLoss:
         out["assoc"] = (torch.stack(assoc_terms).sum() if assoc_terms else zero, n)
         out["end_to_start"] = (torch.stack(pull_terms).sum() if pull_terms else zero, n)
         return out
+
+
+def build_loss(cfg: OptimConfig, grid: BEVGrid = TARGET_GRID) -> LaneGraphLoss:
+    """The loss an optimisation config describes (its weights are applied by :func:`weighted_total`)."""
+    return LaneGraphLoss(no_object_weight=cfg.no_object_weight, assoc_pos_weight=cfg.assoc_pos_weight,
+                         push_margin=cfg.end_push_margin, grid=grid)
 
 
 def weighted_total(losses: dict, weights: dict = DEFAULT_LOSS_WEIGHTS) -> torch.Tensor:

@@ -26,20 +26,14 @@ from pathlib import Path
 import torch
 
 from lanegraph.config import TrainConfig, config_from_dict, config_to_dict
-from lanegraph.data.dataset import (
-    FrameSampling,
-    LaneGraphDataset,
-    SceneGroupedSampler,
-    collate_samples,
-    open_sequences,
-    sample_truth,
-)
+from lanegraph.data.batch import Batch, collate_samples
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, open_sequences
 from lanegraph.errors import InputError
-from lanegraph.inference.predict import predict_sample
+from lanegraph.inference.predict import predict_dataset
 from lanegraph.metrics.stsu import STSUMetrics
 from lanegraph.models.build import build_model
-from lanegraph.training.checkpoint import read_checkpoint, save_checkpoint
-from lanegraph.training.losses import LaneGraphLoss, weighted_total
+from lanegraph.models.checkpoint import read_checkpoint, save_checkpoint
+from lanegraph.training.losses import build_loss, weighted_total
 
 
 def _optimizer_tensors(opt: torch.optim.Optimizer) -> dict[str, torch.Tensor]:
@@ -85,18 +79,6 @@ def mixed_precision_dtype(device: torch.device) -> torch.dtype | None:
         except (AttributeError, RuntimeError):
             return None
     return None
-
-
-def _to_device(batch: dict, device: torch.device) -> dict:
-    out = {}
-    for k, v in batch.items():
-        if isinstance(v, torch.Tensor):
-            out[k] = v.to(device, non_blocking=True)
-        elif isinstance(v, list) and v and isinstance(v[0], torch.Tensor):
-            out[k] = [x.to(device, non_blocking=True) for x in v]
-        else:
-            out[k] = v
-    return out
 
 
 class Trainer:
@@ -145,7 +127,7 @@ class Trainer:
         self.opt = torch.optim.AdamW(groups, lr=o.lr, weight_decay=o.weight_decay)
         self.amp_dtype = mixed_precision_dtype(self.device) if o.amp and not cfg.deterministic else None
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp_dtype == torch.float16 and self.device.type == "cuda")
-        self.criterion = LaneGraphLoss()
+        self.criterion = build_loss(o)
         self.step = 0
         self.best = -1.0
         self._orders: dict[int, list[int]] = {}
@@ -158,7 +140,7 @@ class Trainer:
             self._orders = {epoch: list(sampler)}
         return self._orders[epoch]
 
-    def _batch(self, step: int) -> dict:
+    def _batch(self, step: int) -> Batch:
         """This process's share of the global batch of ``step`` (samples counted over all processes)."""
         b, n = self.cfg.optim.batch_size, len(self.train_set)
         first = (step * self.world + self.rank) * b
@@ -192,16 +174,16 @@ class Trainer:
         return {k: (sums_and_counts[k][0] * self.world / counts[i] if counts[i] > 0 else sums_and_counts[k][0])
                 for i, k in enumerate(names)}
 
-    def train_step(self, batch: dict) -> dict:
+    def train_step(self, batch: Batch) -> dict:
         self.net.train()
         lr = self.learning_rate(self.step)
         for group in self.opt.param_groups:
             group["lr"] = lr * group["lr_scale"]
-        batch = _to_device(batch, self.device)
+        batch = batch.to(self.device)
         with torch.autocast(self.device.type, dtype=self.amp_dtype or torch.float32, enabled=self.amp_dtype is not None):
-            out = self.net(batch["images"], batch["K"], batch["cam_from_ref_ground"], batch["frame_mask"], ref=batch["ref"])
+            out = self.net(batch.images, batch.K, batch.cam_from_ref_ground, batch.frame_mask, ref=batch.ref)
         layers = [out] + (out["aux"] if self.cfg.optim.aux_loss else [])
-        terms = [self._normalised_terms(self.criterion.sums_and_counts(o, batch["control_points"], batch["adjacency"]))
+        terms = [self._normalised_terms(self.criterion.sums_and_counts(o, batch.control_points, batch.adjacency))
                  for o in layers]
         loss = sum(weighted_total(t, self.cfg.optim.loss_weights) for t in terms)
         extra = {}
@@ -209,7 +191,7 @@ class Trainer:
             from lanegraph.training.losses import centerline_loss
 
             # A mean over the same number of cells per sample: equal shares average exactly across processes.
-            bev = centerline_loss(out["centerline_logits"].float(), batch["centerlines"], self.model.fov_grid)
+            bev = centerline_loss(out["centerline_logits"].float(), batch.centerlines, self.model.fov_grid)
             loss = loss + self.cfg.optim.centerline_loss_weight * bev
             extra["centerline"] = bev.detach()
         self.opt.zero_grad(set_to_none=True)
@@ -231,9 +213,8 @@ class Trainer:
     def evaluate(self) -> dict:
         self.model.eval()
         metrics = STSUMetrics()
-        for i in range(len(self.val_set)):
-            raw = self.val_set[i]
-            metrics.update(predict_sample(self.model, _to_device(collate_samples([raw]), self.device)), sample_truth(raw))
+        for pred in predict_dataset(self.model, self.val_set, device=self.device):
+            metrics.update(pred.graph, pred.sample.truth())
         return metrics.compute()
 
     # ----------------------------------------------------------- checkpoints

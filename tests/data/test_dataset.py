@@ -2,13 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from lanegraph.data.dataset import (
-    FrameSampling,
-    LaneGraphDataset,
-    SceneGroupedSampler,
-    collate_samples,
-    open_sequences,
-)
+from lanegraph.data.batch import collate_samples
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, open_sequences
 from lanegraph.data.synthetic_splits import LazySyntheticSequence, split_seeds
 from lanegraph.geometry.bev_warp import cam_from_reference_ground
 from lanegraph.sim.dataset_writer import generate_dataset
@@ -25,29 +20,29 @@ def test_fixed_sampling_shapes_and_missing_frames(capsys):
     ds = LaneGraphDataset(_synthetic(1), FrameSampling(past=1, future=1, spacing_s=2.0))
     assert len(ds) == 13  # keyframes at 0, 0.5, …, 6 s
     first = ds[0]  # t = 0: no past frame exists
-    assert first["images"].shape == (2, 3, 96, 160) and first["images"].dtype == torch.uint8
-    assert first["missing"] == 1 and first["ref"] == 0
+    assert first.images.shape == (2, 3, 96, 160) and first.images.dtype == torch.uint8
+    assert first.missing == 1 and first.ref == 0
     assert "not in the sequence" in capsys.readouterr().err
     mid = ds[6]  # t = 3 s: frames at 1, 3, 5 s
-    assert mid["images"].shape[0] == 3 and mid["ref"] == 1 and mid["missing"] == 0
-    torch.testing.assert_close(mid["offsets_s"], torch.tensor([-2.0, 0.0, 2.0]))
-    assert mid["cam_from_ref_ground"].shape == (3, 4, 4) and mid["K"].shape == (3, 3, 3)
+    assert mid.images.shape[0] == 3 and mid.ref == 1 and mid.missing == 0
+    torch.testing.assert_close(mid.offsets_s, torch.tensor([-2.0, 0.0, 2.0]))
+    assert mid.cam_from_ref_ground.shape == (3, 4, 4) and mid.K.shape == (3, 3, 3)
     # The reference frame's own transform is its camera-from-cam-ground.
     seq = ds.sequences[0]
     expected = cam_from_reference_ground(seq.camera.ego_from_cam, seq.frames[36].world_from_ego, seq.frames[36].world_from_ego)
-    np.testing.assert_allclose(mid["cam_from_ref_ground"][1].numpy(), expected, atol=1e-5)
-    g = mid["control_points"].shape[0]
-    assert mid["control_points"].shape == (g, 3, 2) and mid["adjacency"].shape == (g, g)
-    assert mid["centerlines"].shape == (196, 200) and mid["centerlines"].sum() > 0
-    assert mid["sample_id"] == "synth000011/000036"
+    np.testing.assert_allclose(mid.cam_from_ref_ground[1].numpy(), expected, atol=1e-5)
+    g = mid.control_points.shape[0]
+    assert mid.control_points.shape == (g, 3, 2) and mid.adjacency.shape == (g, g)
+    assert mid.centerlines.shape == (196, 200) and mid.centerlines.sum() > 0
+    assert mid.sample_id == "synth000011/000036"
 
 
 def test_single_frame_and_future_only():
     ds = LaneGraphDataset(_synthetic(1), FrameSampling(past=0, future=0))
-    assert ds[3]["images"].shape[0] == 1
+    assert ds[3].images.shape[0] == 1
     ds = LaneGraphDataset(_synthetic(1), FrameSampling(past=0, future=2, spacing_s=1.0))
     s = ds[2]
-    assert s["ref"] == 0 and s["offsets_s"].tolist() == [0.0, 1.0, 2.0]
+    assert s.ref == 0 and s.offsets_s.tolist() == [0.0, 1.0, 2.0]
 
 
 def test_random_sampling_is_reproducible_and_changes_with_epoch():
@@ -67,10 +62,10 @@ def test_random_sampling_is_reproducible_and_changes_with_epoch():
 def test_collate_pads_frames_and_keeps_lanes_in_lists():
     ds = LaneGraphDataset(_synthetic(1), FrameSampling(past=1, future=1, spacing_s=2.0))
     batch = collate_samples([ds[0], ds[6]])
-    assert batch["images"].shape == (2, 3, 3, 96, 160)
-    assert batch["frame_mask"].tolist() == [[True, True, False], [True, True, True]]
-    assert batch["images"][0, 2].abs().sum() == 0
-    assert len(batch["control_points"]) == 2 and batch["centerlines"].shape == (2, 196, 200)
+    assert batch.images.shape == (2, 3, 3, 96, 160)
+    assert batch.frame_mask.tolist() == [[True, True, False], [True, True, True]]
+    assert batch.images[0, 2].abs().sum() == 0
+    assert len(batch.control_points) == 2 and batch.centerlines.shape == (2, 196, 200)
 
 
 def test_disk_and_synthetic_sources_give_the_same_samples(tmp_path):
@@ -78,11 +73,11 @@ def test_disk_and_synthetic_sources_give_the_same_samples(tmp_path):
     disk = LaneGraphDataset(open_sequences(str(tmp_path), "train"), FrameSampling(1, 1, 2.0))
     synth = LaneGraphDataset(_synthetic(1), FrameSampling(1, 1, 2.0))
     a, b = disk[6], synth[6]
-    assert a["sample_id"] == b["sample_id"]
-    torch.testing.assert_close(a["control_points"], b["control_points"])
-    torch.testing.assert_close(a["cam_from_ref_ground"], b["cam_from_ref_ground"])
+    assert a.sample_id == b.sample_id
+    torch.testing.assert_close(a.control_points, b.control_points)
+    torch.testing.assert_close(a.cam_from_ref_ground, b.cam_from_ref_ground)
     # JPEG: close, not equal.
-    assert (a["images"].float() - b["images"].float()).abs().mean() < 4
+    assert (a.images.float() - b.images.float()).abs().mean() < 4
 
 
 def test_scene_grouped_sampler_visits_scenes_one_at_a_time():
@@ -121,7 +116,7 @@ def test_cached_sequences_read_each_frame_once_and_stay_bounded():
     plain = LaneGraphDataset([LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))],
                              FrameSampling(1, 1, spacing_s=1.0))
     for i in range(len(ds)):
-        assert torch.equal(ds[i]["images"], plain[i]["images"])
+        assert torch.equal(ds[i].images, plain[i].images)
     assert len(calls) == len(set(calls))  # in-order reading: every frame rendered once
     (small,) = cached_sequences([seq], max_frames=4)
     for i in range(len(ds)):

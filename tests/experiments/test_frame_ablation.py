@@ -27,9 +27,9 @@ def test_a_window_subset_has_the_frames_a_smaller_window_reads():
         small = LaneGraphDataset(seqs, FrameSampling(p, f, spacing_s=1.0))
         for i in range(len(big)):
             sub, want = window_subset(big[i], p, f, 1.0), small[i]
-            assert torch.equal(sub["offsets_s"], want["offsets_s"]) and sub["ref"] == want["ref"]
-            assert torch.equal(sub["images"], want["images"])
-            assert torch.equal(sub["cam_from_ref_ground"], want["cam_from_ref_ground"])
+            assert torch.equal(sub.offsets_s, want.offsets_s) and sub.ref == want.ref
+            assert torch.equal(sub.images, want.images)
+            assert torch.equal(sub.cam_from_ref_ground, want.cam_from_ref_ground)
 
 
 @pytest.mark.parametrize("alignment", ["resample", "warp"])

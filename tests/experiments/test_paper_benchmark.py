@@ -1,9 +1,40 @@
 """`lanegraph bench paper --smoke`: the whole comparison pipeline on tiny settings."""
 
 import json
+import re
 import shutil
 import subprocess
 import sys
+
+
+def _table(text: str, header: str) -> list[list[str]]:
+    """The rows (cells, stripped) of the Markdown table whose header line starts with ``header``."""
+    lines = text.splitlines()
+    starts = [k for k, line in enumerate(lines) if line.startswith(header)]
+    assert len(starts) == 1, (header, len(starts))
+    rows = []
+    for line in lines[starts[0] + 2:]:  # past the header and its |---| line
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip().strip("|").split("|")])
+    return rows
+
+
+def _check_method_tables(text: str, evals: dict) -> None:
+    """The document's two tables of methods show each evaluation's own numbers (%, 2 decimals)."""
+    from lanegraph.experiments.paper_benchmark import METHODS, PAPER
+
+    main = _table(text, "| Method | Frames | M-F |")
+    assert [(r[0], r[1]) for r in main] == [(m.split("(")[0], m[m.index("(") + 1:-1]) for m in METHODS]
+    for row, key in zip(main, METHODS):
+        e = evals[key]
+        assert row[2:5] == [f"{100 * e[k]:.2f}" for k in ("M-F", "Detect", "C-F")], key
+        assert [float(v) for v in row[5:]] == list(PAPER[key]), key
+    behind = _table(text, "| Method | Frames | precision |")
+    for row, key in zip(behind, METHODS):
+        e = evals[key]
+        assert row[2:6] == [f"{100 * e[k]:.2f}" for k in ("mean_precision", "mean_recall", "C-P", "C-R")], key
+        assert row[6:] == [f"{100 * e['strict'][k]:.2f}" for k in ("M-F", "Detect", "C-F")], key
 
 
 def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
@@ -17,14 +48,29 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     out = json.loads(res.stdout)
     assert set(out["evaluations"]) == {"STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)"}
-    assert all(0 <= e["M-F"] <= 1 for e in out["evaluations"].values())
+    from lanegraph.metrics.stsu import summarize_counters
+
+    for key, e in out["evaluations"].items():  # each metric is what its per-sequence counters add up to
+        summed = summarize_counters([sum(c) for c in zip(*e["per_sequence"].values())])
+        assert all(abs(summed[k] - e[k]) < 1e-12 for k in ("M-F", "Detect", "C-F")), key
+        assert e["samples"] == out["evaluations"]["STSU(1)"]["samples"] > 0, key
+    every = json.loads((record / "results.json").read_text())["evaluations"]  # the ablation's nine cells too
+    assert every["Ours(1)"] == every["Ours(p0,f0)"] == out["evaluations"]["Ours(1)"]
+    assert every["Ours(3)"] == every["Ours(p1,f1)"] == out["evaluations"]["Ours(3)"]
     text = doc.read_text()
-    assert "| STSU | 1 |" in text and "| Ours | 3 |" in text and "Smoke run" in text and "adding future frames" in text
-    assert "Behind the numbers" in text and "| STETR | 3 |" in text
-    assert "The whole run:" in text and out["seconds"]["total"] >= out["seconds"]["train"] > 0
+    _check_method_tables(text, out["evaluations"])
+    claims = {r[0]: r[1] for r in _table(text, "| claim | holds |")}
+    assert claims == {c["claim"]: "yes" if c["holds"] else "**no**" for c in results_json_checks(every)}
+    assert "**Smoke run:" in text  # the numbers are flagged as a pipeline check
+    sec = out["seconds"]
+    assert sec["total"] >= sec["train"] > 0
+    whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*evaluation ([\d.]+) min .*speed ([\d.]+) min", text)
+    assert whole.groups() == (f"{sec['total'] / 3600:.2f}", f"{sec['train'] / 60:.1f}", f"{sec['evaluate'] / 60:.1f}",
+                              f"{sec['speed'] / 60:.1f}")
     assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
     assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
-    assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000 and "paper-training.png" in text
+    assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000
+    assert re.findall(r"!\[(\w+)\]\((\S+)\)", text) == [("ablation", "img/ablation.png"), ("training", "img/paper-training.png")]
     results = json.loads((record / "results.json").read_text())
     assert len([k for k in results["evaluations"] if k.startswith("Ours(p")]) == 9
     assert not (record / "in-progress").exists()  # every training finished: no copy of one in progress is kept
@@ -58,6 +104,12 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert "stetr" in speed and list(speed["stsu"]["ms_per_output"]) == ["recompute"]
     assert list(speed["stsu"]["ms_per_output"]["recompute"]) == ["1"]  # one frame whatever T: timed once
     assert list(speed["ours"]["ms_per_output"]["streaming"]) == ["1", "3", "5"]
+
+
+def results_json_checks(evals: dict) -> list[dict]:
+    from lanegraph.experiments.paper_benchmark import paper_checks
+
+    return paper_checks(evals, resamples=10)  # holds and numbers do not depend on the resamples
 
 
 def _fake_evaluations():
@@ -106,8 +158,27 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
               "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
               "seconds": {"total": 100.0, "train": 60.0, "evaluate": 30.0, "speed": 10.0}}
     text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
-    assert "| STETR(3) > STSU(1) in C-F | **no** |" in text
-    assert "paired bootstrap over the 4 test sequences" in text and "| STETR(3) − STSU(1) | C-F | 0 |" in text
+    _check_method_tables(text, evals)
+    assert "Smoke run" not in text
+    full = paper_checks(evals)  # as the document computes them (2,000 resamples, fixed seed)
+    findings = _table(text, "| claim | holds |")
+    assert findings == [[c["claim"], "yes" if c["holds"] else "**no**", c["numbers"]] for c in full]
+    assert findings[3][:2] == ["STETR(3) > STSU(1) in C-F", "**no**"] and findings[0][1] == "yes"
+    assert findings[0][2] == " / ".join(f"{100 * evals[k]['M-F']:.2f}" for k in ("Ours(3)", "Ours(1)", "STSU(1)"))
+    # One row per comparison: the difference, its interval and whether it is settled, in points.
+    rows = _table(text, "| comparison | metric | margin |")
+    comparisons = [r for c in full for r in c["comparisons"]]
+    assert len(rows) == len(comparisons) == 11
+    for row, r in zip(rows, comparisons):
+        b = r["bootstrap"]
+        assert row[:3] == [f"{r['a']} − {r['b']}", r["metric"], f"{100 * r['margin']:g}"]
+        assert row[3] == f"{100 * r['difference']:+.2f}" and row[4] == f"[{100 * b['low']:+.2f}, {100 * b['high']:+.2f}]"
+        assert row[5] == f"{100 * b['above_margin']:.0f} %"
+        lo, hi, m = 100 * b["low"], 100 * b["high"], 100 * r["margin"]
+        assert row[6] == ("yes, holds" if lo > m else "yes, fails" if hi < m else "no")
+    stetr_row = rows[[k for k, r in enumerate(comparisons) if r["a"] == "STETR(3)"][0]]
+    assert stetr_row[:3] == ["STETR(3) − STSU(1)", "C-F", "0"] and float(stetr_row[3]) < 0
+    assert re.search(r"paired bootstrap over the (\d+) test sequences", text).group(1) == "4"
     assert hand_written_part(text) == "" and HAND_WRITTEN not in text
     prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
     assert hand_written_part(text + "\n" + prose) == "\n" + prose
@@ -164,10 +235,13 @@ def test_a_model_trained_on_another_schedule_is_refused_not_mixed_in(tmp_path):
 
 
 def test_the_full_run_trains_every_model_on_one_schedule():
-    from lanegraph.config import load_config
-    from lanegraph.experiments.paper_benchmark import CONFIGS, PAPER_OVERRIDES, REPO
+    from pathlib import Path
 
-    cfgs = {name: load_config(REPO / path, PAPER_OVERRIDES) for name, path in CONFIGS.items()}
+    from lanegraph.config import load_config
+    from lanegraph.experiments.paper_benchmark import PAPER_OVERRIDES, paper_configs
+
+    configs = paper_configs(Path(__file__).resolve().parents[2] / "configs")  # the repository's configs/
+    cfgs = {name: load_config(path, PAPER_OVERRIDES) for name, path in configs.items()}
     assert {c.optim.steps for c in cfgs.values()} == {2000} and {c.val_every for c in cfgs.values()} == {500}
     assert len({(c.optim.lr, c.optim.batch_size, c.optim.warmup_steps, c.seed) for c in cfgs.values()}) == 1
 
@@ -198,4 +272,17 @@ def test_road_breakdown_sums_the_sequences_of_each_kind():
               "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
               "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
     text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
-    assert "## By kind of road" in text and "| rolling terrain | 1 |" in text and "| C-F (%) | sequences |" in text
+    from lanegraph.experiments.paper_benchmark import METHODS
+
+    for metric in ("M-F", "C-F"):
+        table = _table(text, f"| {metric} (%) | sequences | samples | " + " | ".join(METHODS) + " |")
+        want = road_breakdown(evals, kinds, metric)
+        assert [r[0] for r in table] == [r["group"] for r in want]
+        assert [r[0] for r in table] == ["all", "city grid", "roundabout", "flat ground", "rolling terrain",
+                                         "right-hand traffic", "left-hand traffic"]
+        for row, r in zip(table, want):
+            assert row[1:3] == [str(r["sequences"]), str(r["samples"])]
+            assert row[3:] == [f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS]
+            assert row[3 + METHODS.index("STETR(3)")] == "–"  # no per-sequence counters: not guessed
+        rolling = table[4]
+        assert rolling[1] == "1" and rolling[3] == f"{100 * summarize_counters(evals['STSU(1)']['per_sequence']['seq0'])[metric]:.2f}"

@@ -4,20 +4,20 @@ import shutil
 import cv2
 import numpy as np
 import pytest
-import torch
 
-from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.data.batch import collate_samples
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
 from lanegraph.data.sequence_format import DiskSequence, read_dataset_index
 from lanegraph.errors import InputError
 from lanegraph.graph.files import read_lane_graphs
 from lanegraph.inference.predict import (
     PostMergeThresholds,
     open_prediction_input,
+    predict_batch,
     predict_postmerge,
-    predict_sample,
     run_prediction,
 )
-from lanegraph.training.checkpoint import load_model
+from lanegraph.models.checkpoint import load_model
 from lanegraph.viz.prediction_picture import prediction_picture
 
 
@@ -31,7 +31,7 @@ def test_postmerge_of_one_frame_is_the_thresholded_model_prediction(tiny_checkpo
     model.eval()
     ds = LaneGraphDataset([_sequence(tiny_dataset)], FrameSampling(0, 0))
     s = collate_samples([ds[2]])
-    single = predict_sample(model, s)
+    single = predict_batch(model, s)[0]
     merged = predict_postmerge(model, s, PostMergeThresholds(prob=0.1))
     keep = single.scores >= 0.1
     np.testing.assert_allclose(merged.control_points, single.control_points[keep], atol=1e-5)
@@ -42,12 +42,11 @@ def test_postmerge_with_other_frames_keeps_the_reference_lanes_in_order(tiny_che
     model, _, _ = load_model(tiny_checkpoint)
     model.eval()
     ds = LaneGraphDataset([_sequence(tiny_dataset)], FrameSampling(1, 1, spacing_s=1.0))
-    s = collate_samples([ds[3]])
-    assert int(s["frame_mask"].sum()) == 3
+    sample = ds[3]
+    s = collate_samples([sample])
+    assert int(s.frame_mask.sum()) == 3
     merged = predict_postmerge(model, s, PostMergeThresholds(prob=0.0))
-    single = predict_sample(model, {k: (v[:, s["ref"][0]:s["ref"][0] + 1] if k in ("images", "K", "cam_from_ref_ground",
-                                                                                   "frame_mask") else v)
-                                    for k, v in s.items()} | {"ref": torch.zeros(1, dtype=torch.long)})
+    single = predict_batch(model, collate_samples([sample.with_frames([sample.ref])]))[0]
     assert len(merged) == len(single)  # PostMerge extends the reference's lanes, it adds none
     # A merged lane keeps one of its ends from the reference lane.
     ends_kept = (np.abs(merged.control_points[:, 0] - single.control_points[:, 0]).max(-1) < 1e-4) | \

@@ -1,4 +1,4 @@
-"""The checkpoint the repository ships (checkpoints/synthetic.*) and the README's main command on it."""
+"""The checkpoint the repository ships (lanegraph/shipped/synthetic.*, package data) and the README's main command on it."""
 
 import json
 import subprocess
@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from lanegraph.experiments.demo import SHIPPED_CHECKPOINT
-from lanegraph.training.checkpoint import load_model, read_checkpoint
+from lanegraph.models.checkpoint import load_model, read_checkpoint
 
 
 def test_the_shipped_checkpoint_is_small_verified_and_streamable():
@@ -17,8 +17,16 @@ def test_the_shipped_checkpoint_is_small_verified_and_streamable():
     assert all(k.startswith("model/") for k in tensors)  # no optimizer state
     model, config, metadata = load_model(SHIPPED_CHECKPOINT)
     assert config.model.kind == "ours" and model.alignment == "resample"
-    assert metadata["step"] == config.optim.steps or "val" in metadata
-    assert (SHIPPED_CHECKPOINT.parent / "synthetic.yaml").exists() and (SHIPPED_CHECKPOINT.parent / "synthetic-log.jsonl").exists()
+    # The training the files beside it describe: its config is synthetic.yaml, and its log's validation rows
+    # say it is the best one (the trainer's rule), here the run's last step.
+    from lanegraph.config import load_config
+
+    assert load_config(SHIPPED_CHECKPOINT.parent / "synthetic.yaml") == config
+    log = [json.loads(line) for line in (SHIPPED_CHECKPOINT.parent / "synthetic-log.jsonl").read_text().splitlines()]
+    val = {row["step"]: row["val"] for row in log if "val" in row}
+    assert metadata["step"] == config.optim.steps == max(val)
+    assert metadata["val"] == val[metadata["step"]]
+    assert metadata["best_M-F"] == metadata["val"]["M-F"] == max(v["M-F"] for v in val.values())
 
 
 def test_demo_runs_the_shipped_checkpoint(tmp_path):

@@ -2,11 +2,12 @@ import numpy as np
 import pytest
 import torch
 
-from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.data.batch import collate_samples
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
 from lanegraph.data.synthetic_splits import LazySyntheticSequence
 from lanegraph.errors import InputError
 from lanegraph.geometry.bev_grid import BEVGrid
-from lanegraph.inference.predict import predict_sample
+from lanegraph.inference.predict import predict_batch
 from lanegraph.inference.streaming import StreamingPredictor
 from lanegraph.models.temporal_bev import TemporalBEVModel
 from lanegraph.sim.world import SynthConfig
@@ -36,7 +37,7 @@ def test_streaming_outputs_equal_recomputed_ones_with_one_backbone_pass_per_fram
         ref_pos = int(np.argmin([abs(f.timestamp_s - graph.extras["timestamp_s"]) for f in seq.frames]))
         sample = collate_samples([ds[ref_pos]])
         with torch.no_grad():
-            again = predict_sample(model, sample)
+            again = predict_batch(model, sample)[0]
         np.testing.assert_allclose(graph.control_points, again.control_points, atol=1e-5)
         np.testing.assert_allclose(graph.scores, again.scores, atol=1e-6)
         compared += 1

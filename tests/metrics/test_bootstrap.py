@@ -48,7 +48,7 @@ def test_a_clearly_better_method_is_settled_and_a_margin_moves_the_share():
 
 
 def test_one_sequence_gives_a_zero_width_interval():
-    (ma, a), (mb, b) = per_sequence(0.3, sequences=1), per_sequence(1.5, sequences=1)
+    (_, a), (_, b) = per_sequence(0.3, sequences=1), per_sequence(1.5, sequences=1)
     r = paired_bootstrap(a, b, "C-F")
     assert r["low"] == pytest.approx(r["difference"]) and r["high"] == pytest.approx(r["difference"])
 

@@ -1,5 +1,5 @@
 """STSU's metrics: hand-built cases with their numbers worked out here, and a plain re-implementation
-of DESIGN §6 (loops, no vectorisation) that the fast one must match on random cases."""
+of docs/design.md §6.3 (loops, no vectorisation) that the fast one must match on random cases."""
 
 import json
 import subprocess
@@ -104,7 +104,7 @@ def test_sample_without_ground_truth_lanes():
 
 
 def _reference(samples, exist=0.3, assoc=0.4):
-    """DESIGN §6 written out with loops."""
+    """docs/design.md §6.3 written out with loops."""
     def norm(cp):
         return np.stack([(cp[..., 0] + 25) / 50, (50 - cp[..., 1]) / 49], -1)
 

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.data.batch import collate_samples
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
 from lanegraph.data.synthetic_splits import LazySyntheticSequence
 from lanegraph.geometry.cam_ground import cam_from_cam_ground, pixels_to_ground
 from lanegraph.models.image_plane import STETRModel, STSUModel, ground_positions
@@ -42,7 +43,7 @@ def test_shapes_for_any_number_of_frames(model_cls, past, future):
     model = model_cls(**SMALL).eval()
     b = batch(past, future)
     with torch.no_grad():
-        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"], b["ref"])
+        out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, b.ref)
     assert out["control_points"].shape == (2, 10, 3, 2) and out["edge_logits"].shape == (2, 10, 10)
     assert out["existence_logits"].shape == (2, 10, 3) and len(out["aux"]) == 1
 
@@ -53,10 +54,10 @@ def test_stetr_uses_other_frames_and_stsu_does_not():
     for cls, changes in ((STSUModel, False), (STETRModel, True)):
         model = cls(**SMALL).eval()
         with torch.no_grad():
-            a = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"], b["ref"])["control_points"]
-            imgs = b["images"].clone()
+            a = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, b.ref)["control_points"]
+            imgs = b.images.clone()
             imgs[:, 0] = 0  # blank the past frame
-            c = model(imgs, b["K"], b["cam_from_ref_ground"], b["frame_mask"], b["ref"])["control_points"]
+            c = model(imgs, b.K, b.cam_from_ref_ground, b.frame_mask, b.ref)["control_points"]
         assert (not torch.allclose(a, c)) == changes
 
 
@@ -64,6 +65,6 @@ def test_gradients_reach_the_backbone():
     for cls in (STSUModel, STETRModel):
         model = cls(**SMALL).train()
         b = batch(1, 0)
-        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"], b["ref"])
+        out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, b.ref)
         out["control_points"].sum().backward()
         assert next(model.encoder.backbone.stem.parameters()).grad.abs().sum() > 0

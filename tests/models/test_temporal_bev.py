@@ -1,7 +1,9 @@
+import numpy as np
 import pytest
 import torch
 
-from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, collate_samples
+from lanegraph.data.batch import collate_samples
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
 from lanegraph.data.synthetic_splits import LazySyntheticSequence
 from lanegraph.geometry.bev_grid import BEVGrid
 from lanegraph.models.decoding import outputs_to_lane_graphs
@@ -31,9 +33,9 @@ def test_any_number_of_frames_gives_the_documented_shapes(past, future, alignmen
     model = tiny_model(alignment=alignment).eval()
     b = batch(past, future)
     t = 1 + past + future
-    assert b["images"].shape[:2] == (2, t)
+    assert b.images.shape[:2] == (2, t)
     with torch.no_grad():
-        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"], ref=b["ref"])
+        out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, ref=b.ref)
     assert out["existence_logits"].shape == (2, 10, 3)
     assert out["control_points"].shape == (2, 10, 3, 2)
     assert out["assoc_features"].shape == (2, 10, 128)
@@ -46,7 +48,7 @@ def test_any_number_of_frames_gives_the_documented_shapes(past, future, alignmen
 def test_gradients_reach_the_backbone():
     model = tiny_model().train()
     b = batch(1, 1, n=1)
-    out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
+    out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask)
     (out["control_points"].sum() + out["edge_logits"].sum() + out["existence_logits"].sum()).backward()
     first = next(model.encoder.backbone.stem.parameters())
     assert first.grad is not None and first.grad.abs().sum() > 0
@@ -56,13 +58,13 @@ def test_resample_alignment_needs_the_reference_and_agrees_with_warp_on_one_fram
     b = batch(1, 1, n=1)
     warp, resample = tiny_model(alignment="warp").eval(), tiny_model(alignment="resample").eval()
     with pytest.raises(ValueError, match="needs ref"):
-        resample(b["images"], b["K"], b["cam_from_ref_ground"])
+        resample(b.images, b.K, b.cam_from_ref_ground)
     with torch.no_grad():  # one frame: its own BEV is the reference BEV, resampling at cell centres changes nothing
-        one = (b["images"][:, 1:2], b["K"][:, 1:2], b["cam_from_ref_ground"][:, 1:2])
+        one = (b.images[:, 1:2], b.K[:, 1:2], b.cam_from_ref_ground[:, 1:2])
         torch.testing.assert_close(resample(*one)["control_points"], warp(*one)["control_points"])
-        three = resample(b["images"], b["K"], b["cam_from_ref_ground"], ref=b["ref"])
+        three = resample(b.images, b.K, b.cam_from_ref_ground, ref=b.ref)
         # The reference frame is in the middle: with ref pointing elsewhere the answer changes.
-        other = resample(b["images"], b["K"], b["cam_from_ref_ground"], ref=torch.tensor([0]))
+        other = resample(b.images, b.K, b.cam_from_ref_ground, ref=torch.tensor([0]))
     assert not torch.allclose(three["control_points"], other["control_points"])
 
 
@@ -71,9 +73,9 @@ def test_a_padded_frame_changes_nothing(aggregation):
     model = tiny_model(aggregation=aggregation).eval()
     b = batch(0, 1, n=1)
     with torch.no_grad():
-        one = model(b["images"][:, :1], b["K"][:, :1], b["cam_from_ref_ground"][:, :1])
-        padded = model(b["images"], b["K"], b["cam_from_ref_ground"], torch.tensor([[True, False]]))
-        both = model(b["images"], b["K"], b["cam_from_ref_ground"])
+        one = model(b.images[:, :1], b.K[:, :1], b.cam_from_ref_ground[:, :1])
+        padded = model(b.images, b.K, b.cam_from_ref_ground, torch.tensor([[True, False]]))
+        both = model(b.images, b.K, b.cam_from_ref_ground)
     torch.testing.assert_close(one["control_points"], padded["control_points"])
     assert not torch.allclose(one["control_points"], both["control_points"])
 
@@ -82,12 +84,15 @@ def test_outputs_become_lane_graphs_in_metres():
     model = tiny_model().eval()
     b = batch(0, 0, n=2)
     with torch.no_grad():
-        graphs = outputs_to_lane_graphs(model(b["images"], b["K"], b["cam_from_ref_ground"]), sample_ids=b["sample_id"])
-    assert [g.sample_id for g in graphs] == b["sample_id"]
+        graphs = outputs_to_lane_graphs(model(b.images, b.K, b.cam_from_ref_ground), sample_ids=b.sample_id)
+    assert [g.sample_id for g in graphs] == b.sample_id
     g = graphs[0]
     assert len(g) == 10 and len(g.edges) == 100
     assert (g.control_points[..., 0] >= -25).all() and (g.control_points[..., 0] <= 25).all()
-    assert ((g.scores >= 0) & (g.scores <= 1)).all()
+    # Existence is the softmax's lane channel: the graph's scores are exactly that, not a rescaled logit.
+    with torch.no_grad():
+        out = model(b.images, b.K, b.cam_from_ref_ground)
+    np.testing.assert_allclose(g.scores, out["existence_logits"][0].softmax(-1)[:, 0].double().numpy(), atol=1e-6)
 
 
 def test_other_image_sizes_are_resized_with_their_intrinsics():
@@ -99,15 +104,15 @@ def test_other_image_sizes_are_resized_with_their_intrinsics():
 
     model = tiny_model().eval()
     b = batch(0, 0, n=1)
-    big = F.interpolate(b["images"][0].float() / 255.0, size=(192, 320), mode="bilinear", align_corners=False)[None]
-    cam = Camera(b["K"][0, 0].double().numpy(), 160, 96, b["ego_from_cam"][0].double().numpy())
+    big = F.interpolate(b.images[0].float() / 255.0, size=(192, 320), mode="bilinear", align_corners=False)[None]
+    cam = Camera(b.K[0, 0].double().numpy(), 160, 96, b.ego_from_cam[0].double().numpy())
     K_big = torch.from_numpy(cam.resized(320, 192).K).float()[None, None]
     resized, K_fit = fit_images_to_model(big, K_big, (160, 96))
     assert resized.shape == (1, 1, 3, 96, 160)
-    assert torch.allclose(K_fit, b["K"], atol=1e-4)  # back to the model-size camera
+    assert torch.allclose(K_fit, b.K, atol=1e-4)  # back to the model-size camera
     with torch.no_grad():
-        a = model(big, K_big, b["cam_from_ref_ground"])
-        ref = model(b["images"], b["K"], b["cam_from_ref_ground"])
+        a = model(big, K_big, b.cam_from_ref_ground)
+        ref = model(b.images, b.K, b.cam_from_ref_ground)
     # Up- then down-sampling is not lossless, so the outputs are close, not equal.
     assert (a["control_points"] - ref["control_points"]).abs().max() < 0.05
     with pytest.raises(ValueError, match="expected"):
@@ -129,17 +134,17 @@ def test_overfits_four_synthetic_samples():
     crit = LaneGraphLoss()
     for _ in range(80):
         model.train()
-        out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
-        loss = sum(weighted_total(crit(o, b["control_points"], b["adjacency"])) for o in [out] + out["aux"])
+        out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask)
+        loss = sum(weighted_total(crit(o, b.control_points, b.adjacency)) for o in [out] + out["aux"])
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
     model.eval()
     with torch.no_grad():
-        graphs = outputs_to_lane_graphs(model(b["images"], b["K"], b["cam_from_ref_ground"]))
+        graphs = outputs_to_lane_graphs(model(b.images, b.K, b.cam_from_ref_ground))
     metrics = STSUMetrics()
-    for g, cp, adj in zip(graphs, b["control_points"], b["adjacency"]):
+    for g, cp, adj in zip(graphs, b.control_points, b.adjacency):
         metrics.update(g, LaneGraph(cp.double().numpy(), edges=torch.nonzero(adj).numpy()))
     result = metrics.compute()
     assert result["M-F"] >= 0.9 and result["Detect"] >= 0.9, result
@@ -150,15 +155,15 @@ def test_auxiliary_centerline_loss_supervises_the_bev():
 
     model = tiny_model().train()
     b = batch(1, 1)
-    out = model(b["images"], b["K"], b["cam_from_ref_ground"], b["frame_mask"])
+    out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask)
     assert out["centerline_logits"].shape == (2, 1, 30, 36)
-    loss = centerline_loss(out["centerline_logits"], b["centerlines"], model.fov_grid)
+    loss = centerline_loss(out["centerline_logits"], b.centerlines, model.fov_grid)
     loss.backward()
     assert torch.isfinite(loss) and model.centerline_head.weight.grad.abs().sum() > 0
     # Logits that equal the (resampled) raster score better than their opposite.
     from lanegraph.geometry.bev_grid import BEVGrid as G
 
     fov = G((-25.0, 25.0), (1.0, 50.0), 0.25)
-    target = b["centerlines"].float()
+    target = b.centerlines.float()
     good = (target * 20 - 10)[:, None]
-    assert centerline_loss(good, b["centerlines"], fov) < centerline_loss(-good, b["centerlines"], fov)
+    assert centerline_loss(good, b.centerlines, fov) < centerline_loss(-good, b.centerlines, fov)

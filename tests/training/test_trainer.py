@@ -72,7 +72,7 @@ def test_training_killed_with_sigkill_at_random_moments_resumes_to_the_uninterru
     import sys
     import time
 
-    from lanegraph.training.checkpoint import read_checkpoint
+    from lanegraph.models.checkpoint import read_checkpoint
 
     steps, every = 12, 2
     env = {**os.environ, "OMP_NUM_THREADS": "1"}  # both runs with the same threads: the same float sums
@@ -165,7 +165,7 @@ def test_eval_command_scores_a_checkpoint(data, tmp_path):
 
 
 def _weights(run_dir):
-    from lanegraph.training.checkpoint import read_checkpoint
+    from lanegraph.models.checkpoint import read_checkpoint
 
     _, tensors = read_checkpoint(run_dir / "last.json")
     return {k: v for k, v in tensors.items() if k.startswith("model/")}

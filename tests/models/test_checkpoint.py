@@ -8,7 +8,7 @@ import torch
 from lanegraph.config import load_config
 from lanegraph.errors import InputError
 from lanegraph.models.build import build_model
-from lanegraph.training.checkpoint import load_model, read_checkpoint, save_checkpoint
+from lanegraph.models.checkpoint import load_model, read_checkpoint, save_checkpoint
 
 SMALL = ["model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1", "model.n_decoder=1",
          "model.n_queries=4", "model.feature_channels=8", "model.image_width=160", "model.image_height=96"]
@@ -72,7 +72,7 @@ def test_truncated_or_tampered_checkpoints_are_refused(saved):
 
 
 def test_export_keeps_the_model_and_drops_the_optimizer(tiny_checkpoint, tmp_path):
-    from lanegraph.training.checkpoint import (
+    from lanegraph.models.checkpoint import (
         export_model_checkpoint,
         load_model,
         read_checkpoint,
@@ -90,7 +90,7 @@ def test_export_keeps_the_model_and_drops_the_optimizer(tiny_checkpoint, tmp_pat
 
 
 def test_averaging_two_checkpoints_gives_the_mean_of_their_weights(tmp_path):
-    from lanegraph.training.checkpoint import average_checkpoints
+    from lanegraph.models.checkpoint import average_checkpoints
 
     cfg = load_config(None, SMALL)
     torch.manual_seed(0)

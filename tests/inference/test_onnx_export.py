@@ -1,0 +1,177 @@
+"""export_onnx: a checkpoint of Ours as two ONNX graphs (per-frame encoder, aggregation + heads) that
+ONNX Runtime runs like PyTorch — on inputs other than the ones the export traced with.
+
+(``tests/test_cli.py`` runs ``lanegraph export`` end to end with its own parity number; these tests check
+the graphs themselves against the model.)"""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from lanegraph.errors import InputError
+
+ort = pytest.importorskip("onnxruntime", reason="the onnx extra")
+
+TINY = ["model.image_width=96", "model.image_height=64", "model.d_model=16", "model.n_heads=2", "model.ffn_dim=16",
+        "model.n_encoder=1", "model.n_decoder=1", "model.n_queries=5", "model.feature_channels=8",
+        "model.bev_resolution_m=2.0", "model.bev_downsample=2"]
+SHARPEN = 10.0
+TOL = 2e-5  # ONNX Runtime vs PyTorch, float32
+
+
+def _checkpoint(path, *overrides):
+    """A freshly initialised tiny model saved as a checkpoint (no training needed for shapes and parity)."""
+    from lanegraph.config import load_config
+    from lanegraph.models.build import build_model
+    from lanegraph.models.checkpoint import save_checkpoint
+
+    cfg = load_config(None, [*TINY, *overrides])
+    torch.manual_seed(0)
+    model = build_model(cfg.model)
+    with torch.no_grad():
+        for m in model.modules():  # BatchNorm statistics of their own, as a trained model has
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.uniform_(-0.2, 0.2)
+                m.running_var.uniform_(0.5, 1.5)
+        # Freshly initialised, the queries attend almost evenly to every BEV cell and the outputs hardly depend
+        # on the frames (a graph that ignored its inputs would pass a parity check): sharper attention on
+        # stronger BEV tokens makes them depend on the maps and the poses.
+        if hasattr(model, "bev_cnn"):
+            model.bev_cnn[-1].weight.mul_(SHARPEN)
+            for layer in model.transformer.decoder_layers:
+                layer.multihead_attn.in_proj_weight[:2 * layer.multihead_attn.embed_dim].mul_(SHARPEN)
+    return save_checkpoint(path, model, cfg)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    from lanegraph.inference.onnx_export import export_onnx
+
+    root = tmp_path_factory.mktemp("onnx")
+    ck = _checkpoint(root / "ours", "model.alignment=resample")
+    files = export_onnx(ck, root / "out" / "ours.onnx", frames=3)
+    return ck, files
+
+
+def _pose(yaw_rad: float, x: float, z: float) -> np.ndarray:
+    """own ← reference cam-ground: a turn about the vertical (y) axis and a move on the ground."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, 0, s, x], [0, 1, 0, 0], [-s, 0, c, z], [0, 0, 0, 1]], dtype=np.float32)
+
+
+def test_both_files_are_written_with_the_documented_inputs_and_outputs(exported):
+    import onnx
+
+    ck, files = exported
+    assert files["aggregator"].name == "ours.onnx" and files["encoder"].name == "ours.encoder.onnx"
+    assert sorted(p.name for p in files["aggregator"].parent.iterdir()) == ["ours.encoder.onnx", "ours.onnx"]  # no .partial
+    enc = ort.InferenceSession(str(files["encoder"]), providers=["CPUExecutionProvider"])
+    agg = ort.InferenceSession(str(files["aggregator"]), providers=["CPUExecutionProvider"])
+    assert [(i.name, i.shape) for i in enc.get_inputs()] == [("image", [1, 3, 64, 96]), ("K", [1, 3, 3]),
+                                                             ("cam_from_own_ground", [1, 4, 4])]
+    assert [o.name for o in enc.get_outputs()] == ["bev", "mask"]
+    assert [i.name for i in agg.get_inputs()] == ["bev", "mask", "own_from_ref_ground"]
+    assert [i.shape[0] for i in agg.get_inputs()] == [3, 3, 3]  # T = frames
+    assert [(o.name, o.shape) for o in agg.get_outputs()] == [
+        ("control_points", [1, 5, 3, 2]), ("existence_logits", [1, 5, 3]), ("edge_logits", [1, 5, 5])]
+    opset = max(o.version for o in onnx.load(str(files["aggregator"])).opset_import if o.domain in ("", "ai.onnx"))
+    assert opset == 18
+
+
+def test_onnx_runtime_reproduces_the_model_on_new_inputs(exported):
+    """Inputs unlike the export's examples (another focal length, camera height, frames turned and moved):
+    a value the tracer had baked into the graph as a constant would show here."""
+    from lanegraph.geometry.bev_warp import resample_bev
+    from lanegraph.models.checkpoint import load_model
+
+    ck, files = exported
+    model, _, _ = load_model(ck)
+    model.eval()
+    enc = ort.InferenceSession(str(files["encoder"]), providers=["CPUExecutionProvider"])
+    agg = ort.InferenceSession(str(files["aggregator"]), providers=["CPUExecutionProvider"])
+    g = torch.Generator().manual_seed(7)
+    K = torch.tensor([[[70.0, 0.0, 45.0], [0.0, 70.0, 30.0], [0.0, 0.0, 1.0]]])
+    mount = torch.eye(4)[None]
+    mount[0, 1, 3] = 1.2  # the camera 1.2 m above its ground (the export traced 1.5 m)
+    maps, masks = [], []
+    for _ in range(3):
+        image = torch.rand(1, 3, 64, 96, generator=g)
+        bev, mask = enc.run(None, {"image": image.numpy(), "K": K.numpy(), "cam_from_own_ground": mount.numpy()})
+        with torch.no_grad():
+            want_bev, want_mask = model.own_frame_maps(image, K, mount)
+        np.testing.assert_allclose(bev, want_bev.numpy(), atol=TOL, rtol=1e-5)
+        np.testing.assert_array_equal(mask, want_mask.numpy())
+        assert mask.mean() > 0.05 and np.abs(bev).max() > 0  # the frame sees the ground: the comparison says something
+        maps.append(bev)
+        masks.append(mask)
+    rel = np.stack([_pose(0.15, 1.0, -3.0), _pose(0.0, 0.0, 0.0), _pose(-0.1, -0.5, 5.0)])
+    feed = {"bev": np.concatenate(maps), "mask": np.concatenate(masks), "own_from_ref_ground": rel}
+    got = agg.run(None, feed)
+
+    def torch_outputs(poses):
+        with torch.no_grad():
+            aligned, m = resample_bev(torch.from_numpy(feed["bev"]), torch.from_numpy(feed["mask"]),
+                                      torch.from_numpy(poses), model.fov_grid)
+            out = model.decode(aligned[None], m[None])
+        return [out[k].numpy() for k in ("control_points", "existence_logits", "edge_logits")]
+
+    want = torch_outputs(rel)
+    other = torch_outputs(np.stack([_pose(0.0, 0.0, z) for z in (-8.0, 0.0, 8.0)]))
+    for name, g, w, o in zip(("control_points", "existence_logits", "edge_logits"), got, want, other):
+        np.testing.assert_allclose(g, w, atol=TOL, rtol=0, err_msg=name)
+        # Other poses change the outputs by far more than the tolerance: the comparison above can fail.
+        assert np.abs(o - w).max() > 20 * TOL, name
+
+def test_the_two_graphs_chained_give_the_models_forward(exported):
+    """Encoder per frame, then aggregation: the streaming split equals the model run on all frames at once."""
+    from lanegraph.models.checkpoint import load_model
+
+    ck, files = exported
+    model, _, _ = load_model(ck)
+    model.eval()
+    enc = ort.InferenceSession(str(files["encoder"]), providers=["CPUExecutionProvider"])
+    agg = ort.InferenceSession(str(files["aggregator"]), providers=["CPUExecutionProvider"])
+    g = torch.Generator().manual_seed(3)
+    images = torch.rand(1, 3, 3, 64, 96, generator=g)
+    K = torch.tensor([[76.8, 0.0, 48.0], [0.0, 76.8, 32.0], [0.0, 0.0, 1.0]]).expand(1, 3, 3, 3)
+    mount = np.eye(4, dtype=np.float32)
+    mount[1, 3] = 1.5
+    rel = np.stack([_pose(0.0, 0.0, -4.0), _pose(0.0, 0.0, 0.0), _pose(0.0, 0.0, 4.0)])  # ref = frame 1
+    cam_from_ref = torch.from_numpy(mount[None] @ rel).double()[None]  # (1, T, 4, 4)
+    with torch.no_grad():
+        want = model(images, K, cam_from_ref, ref=torch.tensor([1]))
+    outs = [enc.run(None, {"image": images[0, t:t + 1].numpy(), "K": K[0, t:t + 1].numpy(),
+                           "cam_from_own_ground": mount[None]}) for t in range(3)]
+    got = agg.run(None, {"bev": np.concatenate([o[0] for o in outs]), "mask": np.concatenate([o[1] for o in outs]),
+                         "own_from_ref_ground": rel})
+    for name, value in zip(("control_points", "existence_logits", "edge_logits"), got):
+        np.testing.assert_allclose(value, want[name].numpy(), atol=TOL, rtol=0, err_msg=name)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["model.alignment=warp"], "needs an Ours model with model.alignment=resample"),
+    (["model.kind=stsu"], "needs an Ours model with model.alignment=resample"),
+])
+def test_a_model_that_cannot_be_split_is_refused_and_nothing_is_written(tmp_path, overrides, message):
+    from lanegraph.inference.onnx_export import export_onnx
+
+    ck = _checkpoint(tmp_path / "ck", *overrides)
+    with pytest.raises(InputError, match=message) as e:
+        export_onnx(ck, tmp_path / "out" / "m.onnx")
+    assert str(ck) in str(e.value)
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_arguments_are_input_errors(tmp_path, exported):
+    from lanegraph.inference.onnx_export import export_onnx
+
+    ck, _ = exported
+    with pytest.raises(InputError, match=r"m\.pt: expected a \.onnx file name"):
+        export_onnx(ck, tmp_path / "m.pt")
+    with pytest.raises(InputError, match="--frames: expected >= 1, got 0"):
+        export_onnx(ck, tmp_path / "m.onnx", frames=0)
+    with pytest.raises(InputError, match="not found"):
+        export_onnx(tmp_path / "missing.json", tmp_path / "m.onnx")
+    assert list(tmp_path.iterdir()) == []
