@@ -192,9 +192,7 @@ def resample_bev(
         x, z = centers[..., 0], centers[..., 1]
         pts = (x[None, ..., None] * rot[:, None, None, :, 0] + z[None, ..., None] * rot[:, None, None, :, 2]
                + trans[:, None, None, :])  # (N, Y, X, 3) ground points (x, 0, z) in the source frame
-        (x0, x1), (z0, z1) = grid.x_range_m, grid.z_range_m
-        sample = torch.stack([2.0 * (pts[..., 0] - x0) / (x1 - x0) - 1.0, 2.0 * (z1 - pts[..., 2]) / (z1 - z0) - 1.0], dim=-1)
-        sample = sample.to(dtype)
+        sample = (2.0 * grid.normalized_from_metric(pts[..., [0, 2]]) - 1.0).to(dtype)  # grid_sample's [-1, 1]
         out = F.grid_sample(bev, sample, mode="bilinear", padding_mode="zeros", align_corners=False)
         seen = F.grid_sample(mask.to(dtype), sample, mode="bilinear", padding_mode="zeros", align_corners=False)
         m = (seen > 0.5).to(dtype)

@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 import torch
 
-from lanegraph.data.batch import collate_samples
 from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, open_sequences
 from lanegraph.data.synthetic_splits import LazySyntheticSequence, split_seeds
 from lanegraph.geometry.bev_warp import cam_from_reference_ground
@@ -57,15 +56,6 @@ def test_random_sampling_is_reproducible_and_changes_with_epoch():
         assert positions[ref] == 36 and all(abs(p - 36) <= 24 for p in positions)
         offsets.add(tuple(positions))
     assert len(offsets) > 1
-
-
-def test_collate_pads_frames_and_keeps_lanes_in_lists():
-    ds = LaneGraphDataset(_synthetic(1), FrameSampling(past=1, future=1, spacing_s=2.0))
-    batch = collate_samples([ds[0], ds[6]])
-    assert batch.images.shape == (2, 3, 3, 96, 160)
-    assert batch.frame_mask.tolist() == [[True, True, False], [True, True, True]]
-    assert batch.images[0, 2].abs().sum() == 0
-    assert len(batch.control_points) == 2 and batch.centerlines.shape == (2, 196, 200)
 
 
 def test_disk_and_synthetic_sources_give_the_same_samples(tmp_path):

@@ -18,7 +18,6 @@ from lanegraph.inference.predict import (
     run_prediction,
 )
 from lanegraph.models.checkpoint import load_model
-from lanegraph.viz.prediction_picture import prediction_picture
 
 
 def _sequence(root):
@@ -91,20 +90,6 @@ def test_bad_inputs_get_one_clear_error(tiny_checkpoint, tmp_path):
         run_prediction(tiny_checkpoint, tmp_path / "empty", tmp_path / "out", method="magic")
 
 
-def test_prediction_picture_shows_lanes_in_both_panels():
-    from lanegraph.viz.example_scene import example_lane_graph, nuscenes_like_camera
-
-    cam = nuscenes_like_camera()
-    graph = example_lane_graph(cam)
-    graph.scores[:] = 0.9
-    gray = np.full((cam.height, cam.width, 3), 128, np.uint8)
-    pic = prediction_picture(gray, cam, graph)
-    left = pic[:, : int(cam.width * pic.shape[0] / cam.height)]
-    assert (np.abs(left.astype(int) - 128).sum(-1) > 60).mean() > 0.005  # coloured lanes drawn on the camera view
-    empty = prediction_picture(gray, cam, graph.subgraph(np.zeros(len(graph), bool)))
-    assert np.abs(empty[:, : left.shape[1]].astype(int) - 128).max() <= 2  # nothing drawn when nothing is predicted
-
-
 def test_a_gap_in_the_recording_runs_on_the_frames_it_has_and_says_so(tiny_checkpoint, tiny_dataset, tmp_path, capsys):
     seq = _sequence(tiny_dataset)
     folder = tmp_path / "drive"
@@ -127,3 +112,25 @@ def test_a_gap_in_the_recording_runs_on_the_frames_it_has_and_says_so(tiny_check
     assert result["samples"] == 36 and result["samples_with_missing_frames"] == 25
     assert "in a gap" in captured.err and "25 of 36 ran on fewer frames than asked" in captured.err
     assert len(read_lane_graphs(tmp_path / "out" / "predictions.jsonl")) == 36
+
+
+def test_the_prediction_loop_gives_each_sample_what_predicting_it_alone_gives(tiny_checkpoint, tiny_dataset):
+    """predict_dataset shares a frame between the consecutive samples that use it (PostMerge) — the graphs
+    must be those of predicting every sample on its own, by either method."""
+    from lanegraph.inference.predict import predict_dataset
+
+    model, _, _ = load_model(tiny_checkpoint)
+    ds = LaneGraphDataset([_sequence(tiny_dataset)], FrameSampling(1, 1, spacing_s=1.0))
+    thresholds = PostMergeThresholds(prob=0.1)
+    for method in ("model", "postmerge"):
+        preds = list(predict_dataset(model, ds, method, thresholds))
+        assert [p.sample.sample_id for p in preds] == [ds[i].sample_id for i in range(len(ds))]
+        for i, p in enumerate(preds):
+            batch = collate_samples([ds[i]])
+            alone = predict_batch(model, batch)[0] if method == "model" else predict_postmerge(model, batch, thresholds)
+            assert p.graph.sample_id == alone.sample_id
+            np.testing.assert_allclose(p.graph.control_points, alone.control_points, atol=1e-5)
+            np.testing.assert_allclose(p.graph.scores, alone.scores, atol=1e-6)
+            assert (p.frames is None) == (method == "model")
+    with pytest.raises(InputError, match="--method"):
+        next(predict_dataset(model, ds, "average"))

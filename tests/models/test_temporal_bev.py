@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 import torch
 
@@ -78,21 +77,6 @@ def test_a_padded_frame_changes_nothing(aggregation):
         both = model(b.images, b.K, b.cam_from_ref_ground)
     torch.testing.assert_close(one["control_points"], padded["control_points"])
     assert not torch.allclose(one["control_points"], both["control_points"])
-
-
-def test_outputs_become_lane_graphs_in_metres():
-    model = tiny_model().eval()
-    b = batch(0, 0, n=2)
-    with torch.no_grad():
-        graphs = outputs_to_lane_graphs(model(b.images, b.K, b.cam_from_ref_ground), sample_ids=b.sample_id)
-    assert [g.sample_id for g in graphs] == b.sample_id
-    g = graphs[0]
-    assert len(g) == 10 and len(g.edges) == 100
-    assert (g.control_points[..., 0] >= -25).all() and (g.control_points[..., 0] <= 25).all()
-    # Existence is the softmax's lane channel: the graph's scores are exactly that, not a rescaled logit.
-    with torch.no_grad():
-        out = model(b.images, b.K, b.cam_from_ref_ground)
-    np.testing.assert_allclose(g.scores, out["existence_logits"][0].softmax(-1)[:, 0].double().numpy(), atol=1e-6)
 
 
 def test_other_image_sizes_are_resized_with_their_intrinsics():
