@@ -480,7 +480,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                  if s["smoke"] else ""), "",
              f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "
              f"(first {1 if s['smoke'] else s['eval_limit']} sequences, "
-             f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (docs/design.md §6). "
+             f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (docs/design.md §6.3). "
              "The paper's numbers are on nuScenes, for orientation only: the domains differ.", "",
              "| Method | Frames | M-F | Detect | C-F | paper M-F | paper Detect | paper C-F |", "|---|---|---|---|---|---|---|---|"]
     for key in METHODS:
@@ -532,7 +532,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
             lines.append("")
         lines.pop()
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
-              f"## Training (on {machine})", "", f"![training]({Path('img') / 'paper-training.png'})", "",
+              f"## Training (timed on {machine})", "", f"![training]({Path('img') / 'paper-training.png'})", "",
               "Validation: the first sequences of `synthetic:val` every `val_every` steps; the checkpoint evaluated "
               "above is each run's best by validation M-F (the trainer's rule, the same for every model).", "",
               "| model | steps | time | validation at the last step: M-F / Detect / C-F (%) | checkpoint evaluated: "
@@ -551,7 +551,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
               f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
               f"{sec['speed'] / 60:.1f} min; summed over its invocations, work redone after an interruption counted once "
               f"({'within' if sec['total'] <= 4 * 3600 else '**over**'} the 4-hour budget)."]
-    lines += ["", f"## Speed (ms per output, frames of 800×448, on {machine})", "",
+    lines += ["", f"## Speed (ms per output, frames of 800×448, timed on {machine})", "",
               f"Medians of {1 if s['smoke'] else s['speed_repeats']} outputs after a warm-up (`lanegraph.experiments.speed.bench_model`). "
               "`recompute` runs the model on all T frames for every output (the paper's way); `streaming` caches each "
               "frame's work (Ours: one backbone pass and ground warp per new frame). STSU sees one frame and is timed "
