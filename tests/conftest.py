@@ -43,3 +43,36 @@ def tiny_resample_checkpoint(tiny_dataset, tmp_path_factory):
                              "model.alignment=resample", "optim.steps=1", "val_every=100", "data.eval_spacing_s=1.0"])
     Trainer(cfg, out).run(progress=False)
     return out / "last.json"
+
+
+@pytest.fixture(scope="session")
+def drive(tmp_path_factory):
+    """A 4 s synthetic drive as an MP4 at 6 fps, its poses (CSV with quaternions, 4x the frame rate) and camera.json."""
+    import csv
+    import json
+
+    import cv2
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from lanegraph.data.pose_track import PoseTrack
+    from lanegraph.data.synthetic_splits import LazySyntheticSequence
+    from lanegraph.sim.world import SynthConfig
+
+    root = tmp_path_factory.mktemp("video")
+    seq = LazySyntheticSequence(33, SynthConfig(width=160, height=96, duration_s=4.0, rate_hz=6.0, keyframe_every=3))
+    writer = cv2.VideoWriter(str(root / "drive.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 6.0, (160, 96))
+    for pos in range(len(seq.frames)):
+        writer.write(cv2.cvtColor(seq.image(pos), cv2.COLOR_RGB2BGR))
+    writer.release()
+    times = np.array([f.timestamp_s for f in seq.frames])
+    fine = np.arange(0, times[-1] + 1e-9, 1 / 24)  # poses at 24 Hz, interpolated back to the frames
+    track = PoseTrack(times, np.stack([f.world_from_ego for f in seq.frames]))
+    with open(root / "poses.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["timestamp_s", "tx", "ty", "tz", "qw", "qx", "qy", "qz"])
+        for t, m in zip(fine, track.at(fine)):
+            x, y, z, qw = Rotation.from_matrix(m[:3, :3]).as_quat()
+            w.writerow([t, *m[:3, 3], qw, x, y, z])
+    (root / "camera.json").write_text(json.dumps(seq.camera.to_dict()))
+    return root, seq

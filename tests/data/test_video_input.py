@@ -1,42 +1,10 @@
-import csv
 import json
-import subprocess
-import sys
 
-import cv2
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
-from lanegraph.data.synthetic_splits import LazySyntheticSequence
 from lanegraph.data.video_input import read_poses, video_frames
 from lanegraph.errors import InputError
-from lanegraph.graph.files import read_lane_graphs
-from lanegraph.sim.world import SynthConfig
-
-
-@pytest.fixture(scope="module")
-def drive(tmp_path_factory):
-    """A 4 s synthetic drive as an MP4 at 6 fps, its poses (CSV with quaternions, 4x the frame rate) and camera.json."""
-    root = tmp_path_factory.mktemp("video")
-    seq = LazySyntheticSequence(33, SynthConfig(width=160, height=96, duration_s=4.0, rate_hz=6.0, keyframe_every=3))
-    writer = cv2.VideoWriter(str(root / "drive.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 6.0, (160, 96))
-    for pos in range(len(seq.frames)):
-        writer.write(cv2.cvtColor(seq.image(pos), cv2.COLOR_RGB2BGR))
-    writer.release()
-    times = np.array([f.timestamp_s for f in seq.frames])
-    fine = np.arange(0, times[-1] + 1e-9, 1 / 24)  # poses at 24 Hz, interpolated back to the frames
-    from lanegraph.data.pose_track import PoseTrack
-
-    track = PoseTrack(times, np.stack([f.world_from_ego for f in seq.frames]))
-    with open(root / "poses.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["timestamp_s", "tx", "ty", "tz", "qw", "qx", "qy", "qz"])
-        for t, m in zip(fine, track.at(fine)):
-            x, y, z, qw = Rotation.from_matrix(m[:3, :3]).as_quat()
-            w.writerow([t, *m[:3, 3], qw, x, y, z])
-    (root / "camera.json").write_text(json.dumps(seq.camera.to_dict()))
-    return root, seq
 
 
 def test_poses_are_read_and_interpolated_to_the_frames(drive):
@@ -64,32 +32,6 @@ def test_bad_pose_files_name_the_line(tmp_path):
     bad.write_text('{"timestamp_s": 0, "translation": [0, 0], "rotation": [1, 0, 0, 0]}\n')
     with pytest.raises(InputError, match="p.jsonl:1: translation needs 3 numbers"):
         read_poses(bad)
-
-
-def test_predict_video_writes_a_graph_per_frame_and_an_overlay(drive, tiny_resample_checkpoint, tmp_path):
-    root, seq = drive
-    res = subprocess.run([sys.executable, "-m", "lanegraph", "predict", "--checkpoint", str(tiny_resample_checkpoint),
-                          "--video", str(root / "drive.mp4"), "--poses", str(root / "poses.csv"), "--camera",
-                          str(root / "camera.json"), "--out", str(tmp_path / "out"), "--spacing", "1.0", "--json",
-                          "--quiet"], capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr
-    out = json.loads(res.stdout)
-    assert out["frames"] == out["graphs"] == len(seq.frames)  # causal: every frame gets its graph
-    graphs = read_lane_graphs(tmp_path / "out" / "predictions.jsonl")
-    assert len(graphs) == len(seq.frames) and graphs[0].sample_id == "drive/000000000"
-    cap = cv2.VideoCapture(str(tmp_path / "out" / "overlay.mp4"))
-    assert cap.get(cv2.CAP_PROP_FRAME_COUNT) == len(seq.frames)
-    ok, frame = cap.read()
-    assert ok and frame.shape[1] > frame.shape[0]  # camera view beside the BEV panel
-    # Poses that do not cover the video: one clear line, no half-written overlay.
-    short = root / "short.jsonl"
-    short.write_text("\n".join(json.dumps({"timestamp_s": f.timestamp_s, "world_from_ego": f.world_from_ego.tolist()})
-                               for f in seq.frames[:6]) + "\n")
-    res = subprocess.run([sys.executable, "-m", "lanegraph", "predict", "--checkpoint", str(tiny_resample_checkpoint),
-                          "--video", str(root / "drive.mp4"), "--poses", str(short), "--camera", str(root / "camera.json"),
-                          "--out", str(tmp_path / "out2"), "--quiet"], capture_output=True, text=True, timeout=600)
-    assert res.returncode == 2 and "no pose near t =" in res.stderr and "Traceback" not in res.stderr
-    assert not (tmp_path / "out2" / "overlay.mp4").exists() and not list((tmp_path / "out2").glob(".*partial*"))
 
 
 # ----------------------------------------------------------------- property-based

@@ -1,17 +1,11 @@
 """STSU's metrics: hand-built cases with their numbers worked out here, and a plain re-implementation
 of docs/design.md §6.3 (loops, no vectorisation) that the fast one must match on random cases."""
 
-import json
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
 from lanegraph.experiments.speed import random_lane_graphs
-from lanegraph.graph.files import write_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.score import score_graphs
 from lanegraph.metrics.stsu import STSUMetrics
 
 
@@ -170,39 +164,3 @@ def test_matches_a_plain_implementation_of_the_definitions():
     slow = _reference(list(zip(preds, gts)))
     for key, value in slow.items():
         assert fast[key] == pytest.approx(value, abs=1e-9), key
-
-
-def test_score_command(tmp_path):
-    gts, preds = random_lane_graphs(6, lanes=5, seed=1)
-    write_lane_graphs(tmp_path / "gt.jsonl", gts)
-    write_lane_graphs(tmp_path / "pred.jsonl", preds[:5])  # the last sample has no prediction
-    res = subprocess.run([sys.executable, "-m", "lanegraph", "score", "--gt", str(tmp_path / "gt.jsonl"), "--pred",
-                          str(tmp_path / "pred.jsonl"), "--json"], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    out = json.loads(res.stdout)
-    expected = score_graphs(gts, preds[:5])
-    for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
-        assert out[key] == pytest.approx(expected[key], abs=1e-12)
-    assert out["missing_predictions"] == 1 and "no prediction" in res.stderr
-    # A predicted sample that the ground truth does not have is an error, in one line.
-    write_lane_graphs(tmp_path / "extra.jsonl", preds[:1] + [LaneGraph.empty("nowhere/000001")])
-    res = subprocess.run([sys.executable, "-m", "lanegraph", "score", "--gt", str(tmp_path / "gt.jsonl"), "--pred",
-                          str(tmp_path / "extra.jsonl")], capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "nowhere/000001" in res.stderr
-
-
-def test_per_sequence_counters_add_up_to_the_whole():
-    import dataclasses
-
-    from lanegraph.metrics.stsu import summarize_counters
-
-    gts, preds = random_lane_graphs(9, lanes=5, seed=4)
-    name = lambda graphs: [dataclasses.replace(g, sample_id=f"s{k % 3}/{k}") for k, g in enumerate(graphs)]
-    out = score_graphs(name(gts), name(preds)[:8], per_sequence=True)  # the last sample predicts nothing
-    assert sorted(out["per_sequence"]) == ["s0", "s1", "s2"]
-    total = summarize_counters(np.sum([c for c in out["per_sequence"].values()], axis=0))
-    for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R", "samples", "gt_lanes"):
-        assert total[key] == pytest.approx(out[key], abs=1e-12), key
-    assert "per_sequence" not in score_graphs(gts, preds)
-    with pytest.raises(ValueError, match="counters"):
-        summarize_counters([1.0, 2.0])

@@ -1,0 +1,117 @@
+"""Scoring over samples matched by id: missing predictions, refused ids, the strict variant, per-sequence counters."""
+
+import dataclasses
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lanegraph.errors import InputError
+from lanegraph.experiments.speed import random_lane_graphs
+from lanegraph.graph.files import write_lane_graphs
+from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.metrics.score import score_graphs, sequence_of
+from lanegraph.metrics.strict import StrictMetrics
+from lanegraph.metrics.stsu import STSUMetrics
+
+KEYS = ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R", "samples", "gt_lanes")
+
+
+def test_score_command(tmp_path):
+    gts, preds = random_lane_graphs(6, lanes=5, seed=1)
+    write_lane_graphs(tmp_path / "gt.jsonl", gts)
+    write_lane_graphs(tmp_path / "pred.jsonl", preds[:5])  # the last sample has no prediction
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "score", "--gt", str(tmp_path / "gt.jsonl"), "--pred",
+                          str(tmp_path / "pred.jsonl"), "--json"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    expected = score_graphs(gts, preds[:5])
+    for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
+        assert out[key] == pytest.approx(expected[key], abs=1e-12)
+    assert out["missing_predictions"] == 1 and "no prediction" in res.stderr
+    # A predicted sample that the ground truth does not have is an error, in one line.
+    write_lane_graphs(tmp_path / "extra.jsonl", preds[:1] + [LaneGraph.empty("nowhere/000001")])
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "score", "--gt", str(tmp_path / "gt.jsonl"), "--pred",
+                          str(tmp_path / "extra.jsonl")], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0 and "nowhere/000001" in res.stderr
+
+
+def test_per_sequence_counters_add_up_to_the_whole():
+    import dataclasses
+
+    from lanegraph.metrics.stsu import summarize_counters
+
+    gts, preds = random_lane_graphs(9, lanes=5, seed=4)
+    name = lambda graphs: [dataclasses.replace(g, sample_id=f"s{k % 3}/{k}") for k, g in enumerate(graphs)]
+    out = score_graphs(name(gts), name(preds)[:8], per_sequence=True)  # the last sample predicts nothing
+    assert sorted(out["per_sequence"]) == ["s0", "s1", "s2"]
+    total = summarize_counters(np.sum([c for c in out["per_sequence"].values()], axis=0))
+    for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R", "samples", "gt_lanes"):
+        assert total[key] == pytest.approx(out[key], abs=1e-12), key
+    assert "per_sequence" not in score_graphs(gts, preds)
+    with pytest.raises(ValueError, match="counters"):
+        summarize_counters([1.0, 2.0])
+
+
+def test_sequence_of_is_the_id_up_to_the_last_slash():
+    assert sequence_of("corridor_03/000120") == "corridor_03"
+    assert sequence_of("av2/log-7/15.5") == "av2/log-7"  # folders in the sequence name stay
+    assert sequence_of("lonely") == "lonely"
+
+
+def test_a_missing_prediction_scores_as_an_empty_one():
+    gts, preds = random_lane_graphs(5, lanes=4, seed=2)
+    without = score_graphs(gts, preds[:2] + preds[3:])
+    with_empty = score_graphs(gts, preds[:2] + [LaneGraph.empty(gts[2].sample_id)] + preds[3:])
+    assert without["missing_predictions"] == 1 and with_empty["missing_predictions"] == 0
+    for key in KEYS:
+        assert without[key] == pytest.approx(with_empty[key], abs=1e-12), key
+        assert without["strict"][key] == pytest.approx(with_empty["strict"][key], abs=1e-12), key
+    # The missing sample's lanes are still counted (as misses), it is not skipped.
+    assert without["gt_lanes"] == sum(len(g) for g in gts) and without["samples"] == 5
+    assert without["mean_recall"] < score_graphs(gts, preds)["mean_recall"]
+
+
+def test_samples_are_matched_by_id_not_by_position():
+    gts, preds = random_lane_graphs(6, lanes=5, seed=3)
+    in_order = score_graphs(gts, preds)
+    shuffled = score_graphs(gts, [preds[k] for k in (4, 1, 5, 0, 3, 2)])
+    for key in KEYS:
+        assert shuffled[key] == pytest.approx(in_order[key], abs=1e-12), key
+    # And the pooled numbers are those of STSUMetrics and StrictMetrics fed the matched pairs.
+    stsu, strict = STSUMetrics(), StrictMetrics()
+    for g, p in zip(gts, preds):
+        stsu.update(p, g)
+        strict.update(p, g)
+    for key in KEYS:
+        assert in_order[key] == pytest.approx(stsu.compute()[key], abs=1e-12), key
+        assert in_order["strict"][key] == pytest.approx(strict.compute()[key], abs=1e-12), key
+
+
+def test_the_thresholds_reach_both_variants():
+    gts, preds = random_lane_graphs(4, lanes=5, seed=5)
+    lax, tight = score_graphs(gts, preds, exist_thresh=0.0), score_graphs(gts, preds, exist_thresh=0.99)
+    assert tight["Detect"] < lax["Detect"] and tight["strict"]["Detect"] < lax["strict"]["Detect"]
+    no_edges = score_graphs(gts, preds, assoc_thresh=1.0)  # no edge probability is above 1
+    assert no_edges["C-P"] == 0 and no_edges["strict"]["C-P"] == 0
+    assert score_graphs(gts, preds, assoc_thresh=0.0)["C-P"] > 0
+
+
+def test_duplicate_ids_are_refused_naming_the_source():
+    gts, preds = random_lane_graphs(3, lanes=3, seed=6)
+    with pytest.raises(InputError, match=r"^runs/pred\.jsonl: sample_id 'bench/000001' appears twice"):
+        score_graphs(gts, preds + [preds[1]], pred_source="runs/pred.jsonl")
+    with pytest.raises(InputError, match=r"^data/gt\.jsonl: sample_id 'bench/000000' appears twice"):
+        score_graphs([gts[0]] + gts, preds, gt_source="data/gt.jsonl")
+
+
+def test_unknown_ids_are_refused_naming_both_sources_and_counting_the_rest():
+    gts, preds = random_lane_graphs(3, lanes=3, seed=7)
+    one = [dataclasses.replace(preds[0], sample_id="elsewhere/1")]
+    with pytest.raises(InputError, match=r"^P: sample_id 'elsewhere/1' is not in G$"):
+        score_graphs(gts, preds + one, gt_source="G", pred_source="P")
+    three = [dataclasses.replace(preds[0], sample_id=f"elsewhere/{k}") for k in range(3)]
+    with pytest.raises(InputError, match=r"'elsewhere/0' is not in GT \(and 2 more\)"):
+        score_graphs(gts, preds + three)
