@@ -1,1 +1,1 @@
-"""Training: Hungarian matching, the losses, the training loop, checkpoints."""
+"""Training: Hungarian matching, the losses, the training loop (checkpoints are read and written by lanegraph.models.checkpoint)."""
