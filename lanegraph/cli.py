@@ -294,6 +294,19 @@ def _bench_postmerge(args: argparse.Namespace) -> dict:
     return result
 
 
+def paper_paths(out: str | None, record: str | None, markdown: str | None, smoke: bool) -> tuple[str, str, str]:
+    """``bench paper``'s (runs folder, record folder, document).
+
+    ``--out`` (or ``--smoke``) puts everything under one folder — the runs, ``OUT/record`` and
+    ``OUT/results.md`` — so a smoke or trial run never writes over the committed record or
+    docs/results.md; without either, the repository's own places: runs/paper, results/paper and
+    docs/results.md. ``--record`` and ``--markdown`` override their part.
+    """
+    here = out or ("runs/paper-smoke" if smoke else None)
+    return (here or "runs/paper", record or (str(Path(here) / "record") if here else "results/paper"),
+            markdown or (str(Path(here) / "results.md") if here else "docs/results.md"))
+
+
 def _bench_paper(args: argparse.Namespace) -> dict:
     from lanegraph.experiments.paper_benchmark import (
         METHODS,
@@ -304,9 +317,7 @@ def _bench_paper(args: argparse.Namespace) -> dict:
     command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
         f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
         f" --markdown {args.markdown}" if args.markdown else "") + (f" --configs {args.configs}" if args.configs else "")
-    out = args.out or ("runs/paper-smoke" if args.smoke else "runs/paper")
-    record = args.record or (str(Path(out) / "record") if args.smoke else "results/paper")
-    doc = args.markdown or ("runs/paper-smoke/results.md" if args.smoke else "docs/results.md")
+    out, record, doc = paper_paths(args.out, args.record, args.markdown, args.smoke)
     plot = str(Path(doc).parent / "img" / "ablation.png")
     full = run_paper_benchmark(out_dir=out, doc=doc, plot=plot, settings=PaperSettings(smoke=args.smoke),
                                progress=not args.json, command=command, record_dir=record,
@@ -499,11 +510,13 @@ def build_parser() -> argparse.ArgumentParser:
     b = mode("paper", _bench_paper, "the paper's comparison on the synthetic benchmark: train STSU, Ours and STETR, "
              "evaluate, time, write the document (resumable)")
     b.add_argument("--smoke", action="store_true", help="the whole pipeline on tiny settings (minutes)")
-    b.add_argument("--out", help="folder of the trainings in progress (default: runs/paper, or runs/paper-smoke)")
+    b.add_argument("--out", help="write everything here: the trainings in progress, the record (OUT/record) and "
+                   "the document (OUT/results.md) (default: runs/paper-smoke with --smoke; otherwise the repository's "
+                   "runs/paper, results/paper and docs/results.md)")
     b.add_argument("--record", help="folder of the finished stages, read back on every run: the trained models, "
-                   "evaluations and timings (default: results/paper, committed; with --smoke OUT/record)")
-    b.add_argument("--markdown", metavar="FILE", help="the results document (default: docs/results.md, or "
-                   "runs/paper-smoke/results.md); its pictures go to img/ beside it")
+                   "evaluations and timings (default: OUT/record, or results/paper, committed, without --out)")
+    b.add_argument("--markdown", metavar="FILE", help="the results document (default: OUT/results.md, or "
+                   "docs/results.md without --out); its pictures go to img/ beside it")
     b.add_argument("--configs", metavar="DIR", help="folder of the models' training configs (paper-stsu.yaml, "
                    "synthetic.yaml, paper-stetr.yaml; default: configs, the repository's, from its root)")
 

@@ -201,3 +201,15 @@ def test_the_shipped_checkpoint_is_package_data():
     # Nothing in the package finds files through its own location in the repository.
     uses = [str(p) for p in (REPO / "lanegraph").rglob("*.py") if "__file__" in p.read_text(encoding="utf-8")]
     assert uses == []
+
+
+def test_bench_paper_out_holds_everything_it_writes():
+    """A trial run with --out (or --smoke) must never write into the committed record or docs/results.md."""
+    from lanegraph.cli import paper_paths
+
+    assert paper_paths("trial", None, None, smoke=False) == ("trial", "trial/record", "trial/results.md")
+    assert paper_paths(None, None, None, smoke=True) == ("runs/paper-smoke", "runs/paper-smoke/record",
+                                                         "runs/paper-smoke/results.md")
+    assert paper_paths("t", None, None, smoke=True) == ("t", "t/record", "t/results.md")
+    assert paper_paths(None, None, None, smoke=False) == ("runs/paper", "results/paper", "docs/results.md")
+    assert paper_paths("t", "r", "d.md", smoke=False) == ("t", "r", "d.md")
