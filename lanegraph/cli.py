@@ -276,6 +276,16 @@ def _bench_model(args: argparse.Namespace) -> dict:
     return bench_model(checkpoint=args.checkpoint, repeats=args.repeats)
 
 
+def _bench_train(args: argparse.Namespace) -> dict:
+    from lanegraph.experiments.speed import bench_train, bench_train_pair
+
+    if args.vs:
+        return bench_train_pair(config=args.config, overrides=tuple(args.overrides), other=tuple(args.vs),
+                                steps=args.steps, rounds=args.rounds)
+    return bench_train(config=args.config, overrides=tuple(args.overrides), steps=args.steps,
+                       schedule_samples=args.schedule_samples)
+
+
 def _bench_postmerge(args: argparse.Namespace) -> dict:
     from lanegraph.atomic_files import atomic_write_text
     from lanegraph.experiments.postmerge_tuning import (
@@ -498,6 +508,17 @@ def build_parser() -> argparse.ArgumentParser:
              "(recomputing, and streaming where the model allows it)")
     b.add_argument("--checkpoint", help="the checkpoint to time (default: the shipped one)")
     b.add_argument("--repeats", type=int, default=15, help="timed runs per T (default: %(default)s)")
+
+    b = mode("train", _bench_train, "training throughput of a config (samples per hour, batch making vs training "
+             "step) and how many distinct scenes a schedule visits; --vs times a variant beside it in one run")
+    b.add_argument("--config", help="YAML config (default: the defaults)")
+    b.add_argument("--steps", type=int, default=10, help="timed steps after 2 warm-up steps (default: %(default)s)")
+    b.add_argument("--schedule-samples", type=int, default=12_000,
+                   help="count the distinct scenes among this many samples of the training order (default: %(default)s)")
+    b.add_argument("--vs", nargs="+", metavar="key=value", help="overrides of a variant timed in alternation with the "
+                   "base config; prints both and speed_ratio")
+    b.add_argument("--rounds", type=int, default=2, help="--vs: runs of each variant (default: %(default)s)")
+    b.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides of the base")
 
     b = mode("postmerge", _bench_postmerge, "choose PostMerge's thresholds on validation predictions of a "
              "single-frame model")

@@ -229,3 +229,63 @@ def _onnxruntime_ms(checkpoint, frames: tuple[int, ...], repeats: int) -> dict[s
                     times.append(time.perf_counter() - t0)
             out[str(t)] = round(1000 * float(np.median(times)), 1)
     return out
+
+
+def bench_train(config: str | None = None, overrides: tuple[str, ...] = (), steps: int = 10, warmup_steps: int = 2,
+                schedule_samples: int = 12_000) -> dict:
+    """Training throughput of a config: samples per hour over ``steps`` steps after ``warmup_steps``, split
+    into the time spent making the batches (reading or rendering frames, labels) and in the training step
+    (forward, backward, update); and the distinct training scenes the first ``schedule_samples`` samples of
+    its order visit (how varied a schedule of that length is — read off the order, nothing rendered).
+
+    Nothing is written: the trainer's run folder is a temporary one. Timings on a shared machine move
+    between runs; compare configs in one run (:func:`bench_train_pair`).
+    """
+    import tempfile
+
+    from lanegraph.config import load_config
+    from lanegraph.training.trainer import Trainer
+
+    cfg = load_config(config, list(overrides))
+    with tempfile.TemporaryDirectory(prefix="lanegraph-bench-train-") as tmp:
+        trainer = Trainer(cfg, out_dir=tmp)
+        data_s = step_s = 0.0
+        for step in range(warmup_steps + steps):
+            t0 = time.perf_counter()
+            batch = trainer._batch(step)
+            t1 = time.perf_counter()
+            trainer.train_step(batch)
+            t2 = time.perf_counter()
+            if step >= warmup_steps:
+                data_s, step_s = data_s + t1 - t0, step_s + t2 - t1
+        samples = steps * cfg.optim.batch_size
+        scenes = _scenes_visited(trainer, schedule_samples)
+    total = data_s + step_s
+    return {"config": config or "defaults", "overrides": list(overrides), "steps": steps,
+            "batch_size": cfg.optim.batch_size, "samples_per_hour": round(3600 * samples / total, 1),
+            "data_s_per_sample": round(data_s / samples, 3), "step_s_per_sample": round(step_s / samples, 3),
+            "schedule_samples": schedule_samples, "distinct_scenes": scenes,
+            "training_scenes": len(trainer.train_set.sequences)}
+
+
+def _scenes_visited(trainer, samples: int) -> int:
+    """Distinct scenes among the first ``samples`` samples of a trainer's order (epochs in turn)."""
+    index, seen, n = trainer.train_set.index, set(), len(trainer.train_set)
+    for c in range(samples):
+        epoch, pos = divmod(c, n)
+        seen.add(index[trainer._order(epoch)[pos]][0])
+    return len(seen)
+
+
+def bench_train_pair(config: str | None, overrides: tuple[str, ...], other: tuple[str, ...], steps: int = 10,
+                     rounds: int = 2) -> dict:
+    """Two variants of one config (``overrides`` vs ``overrides + other``) timed in alternation, ``rounds``
+    each, in one run: the ratio of their throughputs is what to compare (the machine's load moves both)."""
+    runs: dict[str, list[dict]] = {"base": [], "other": []}
+    for _ in range(rounds):
+        runs["base"].append(bench_train(config, overrides, steps))
+        runs["other"].append(bench_train(config, tuple(overrides) + tuple(other), steps))
+    best = {k: max(r["samples_per_hour"] for r in v) for k, v in runs.items()}
+    return {"base": runs["base"][-1] | {"samples_per_hour": best["base"]},
+            "other": runs["other"][-1] | {"samples_per_hour": best["other"]},
+            "speed_ratio": round(best["other"] / best["base"], 3), "rounds": rounds}
