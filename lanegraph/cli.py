@@ -102,6 +102,14 @@ def _print_metrics(result: dict) -> None:
     for key in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R"):
         print(f"{key:>15}: {100 * result[key]:6.2f} %  {100 * result['strict'][key]:6.2f} %")
     print(f"{'samples':>15}: {result['samples']}")
+    if "edges" in result:  # connectivity counting real edges only (docs/metrics.md, "C-F (edges)")
+        e = result["edges"]
+        print(f"{'C-F (edges)':>15}: {100 * e['C-F']:6.2f} %  (edge precision {100 * e['C-P']:.2f} %, edge recall "
+              f"{100 * e['C-R']:.2f} %: {int(e['tp'])} of {int(e['tp'] + e['fn'])} ground-truth edges found)")
+    if "sequence_mean" in result:
+        m = result["sequence_mean"]
+        print(f"{'per sequence':>15}: M-F {100 * m['M-F']:.2f} %, Detect {100 * m['Detect']:.2f} %, C-F "
+              f"{100 * m['C-F']:.2f} %, C-F (edges) {100 * m['C-F (edges)']:.2f} % (means over sequences)")
 
 
 def _eval_frames(checkpoint: str, past: int | None, future: int | None, spacing_s: float | None) -> tuple[int, int, float]:

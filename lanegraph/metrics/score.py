@@ -1,11 +1,14 @@
-"""Scoring lane-graph files or lists: STSU's metrics and the strict variant over samples matched by id."""
+"""Scoring lane-graph files or lists: STSU's metrics, the strict variant and C-F (edges) over samples matched by id."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from lanegraph.errors import InputError
 from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.metrics.edges import EdgeMetrics, summarize_edge_counters
 from lanegraph.metrics.strict import StrictMetrics
-from lanegraph.metrics.stsu import STSUMetrics
+from lanegraph.metrics.stsu import STSUMetrics, summarize_counters
 
 
 def sequence_of(sample_id: str) -> str:
@@ -15,11 +18,14 @@ def sequence_of(sample_id: str) -> str:
 
 def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float = 0.3, assoc_thresh: float = 0.4,
                  gt_source: str = "GT", pred_source: str = "PRED", per_sequence: bool = False) -> dict:
-    """STSU's metrics (and the strict variant under ``"strict"``) over samples matched by id.
+    """STSU's metrics (the strict variant under ``"strict"``, C-F (edges) of :mod:`lanegraph.metrics.edges`
+    under ``"edges"``) over samples matched by id.
 
     A GT sample missing from ``pred`` counts as predicting nothing; a predicted sample absent from
-    ``gt`` (or any duplicate sample id) is an error. ``per_sequence`` adds ``"per_sequence"``:
-    {sequence: :meth:`STSUMetrics.counters`} (for resampling sequences, :mod:`lanegraph.metrics.bootstrap`)."""
+    ``gt`` (or any duplicate sample id) is an error. ``"sequence_mean"`` holds the mean over sequences
+    of each sequence's own M-F, Detect, C-F and C-F (edges) (0 for no sequences). ``per_sequence`` adds
+    ``"per_sequence"``: {sequence: :meth:`STSUMetrics.counters`} (for resampling sequences,
+    :mod:`lanegraph.metrics.bootstrap`) and ``"per_sequence_edges"``: {sequence: :meth:`EdgeMetrics.counters`}."""
     by_id: dict[str, LaneGraph] = {}
     for g in pred:
         if g.sample_id in by_id:
@@ -36,20 +42,34 @@ def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float
                          (f" (and {len(extra) - 1} more)" if len(extra) > 1 else ""))
     metrics = STSUMetrics(exist_thresh, assoc_thresh)
     strict = StrictMetrics(exist_thresh, assoc_thresh)
-    groups: dict[str, STSUMetrics] = {}
+    edges = EdgeMetrics(exist_thresh, assoc_thresh)
+    # Each sequence's counters are what its samples added to the dataset-wide ones (integer counts held as
+    # floats, so the differences are exact): no sample is scored twice.
+    groups: dict[str, np.ndarray] = {}
+    edge_groups: dict[str, np.ndarray] = {}
     missing = 0
     for g in gt:
         p = by_id.get(g.sample_id)
         if p is None:
             missing += 1
             p = LaneGraph.empty(g.sample_id)
+        before, edges_before = np.array(metrics.counters()), np.array(edges.counters())
         metrics.update(p, g)
         strict.update(p, g)
-        if per_sequence:
-            groups.setdefault(sequence_of(g.sample_id), STSUMetrics(exist_thresh, assoc_thresh)).update(p, g)
+        edges.update(p, g)
+        name = sequence_of(g.sample_id)
+        groups[name] = groups.get(name, 0.0) + (np.array(metrics.counters()) - before)
+        edge_groups[name] = edge_groups.get(name, 0.0) + (np.array(edges.counters()) - edges_before)
     out = metrics.compute()
     out["missing_predictions"] = missing
     out["strict"] = strict.compute()
+    out["edges"] = edges.compute()
+    own = [summarize_counters(c) for c in groups.values()]
+    own_edges = [summarize_edge_counters(c) for c in edge_groups.values()]
+    mean = lambda values: float(np.mean(values)) if values else 0.0
+    out["sequence_mean"] = {"M-F": mean([m["M-F"] for m in own]), "Detect": mean([m["Detect"] for m in own]),
+                            "C-F": mean([m["C-F"] for m in own]), "C-F (edges)": mean([m["C-F"] for m in own_edges])}
     if per_sequence:
-        out["per_sequence"] = {name: m.counters() for name, m in groups.items()}
+        out["per_sequence"] = {name: c.tolist() for name, c in groups.items()}
+        out["per_sequence_edges"] = {name: c.tolist() for name, c in edge_groups.items()}
     return out

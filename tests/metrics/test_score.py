@@ -115,3 +115,32 @@ def test_unknown_ids_are_refused_naming_both_sources_and_counting_the_rest():
     three = [dataclasses.replace(preds[0], sample_id=f"elsewhere/{k}") for k in range(3)]
     with pytest.raises(InputError, match=r"'elsewhere/0' is not in GT \(and 2 more\)"):
         score_graphs(gts, preds + three)
+
+
+def test_edges_and_sequence_means_are_carried():
+    from lanegraph.metrics.edges import EdgeMetrics, summarize_edge_counters
+    from lanegraph.metrics.stsu import summarize_counters
+
+    gts, preds = random_lane_graphs(9, lanes=5, seed=8)
+    name = lambda graphs: [dataclasses.replace(g, sample_id=f"s{k % 3}/{k}") for k, g in enumerate(graphs)]
+    gts, preds = name(gts), name(preds)
+    out = score_graphs(gts, preds[:8], assoc_thresh=0.3, per_sequence=True)
+    edges = EdgeMetrics(assoc_thresh=0.3)
+    for g, p in zip(gts, preds[:8] + [LaneGraph.empty(gts[8].sample_id)]):
+        edges.update(p, g)
+    assert out["edges"] == edges.compute() and out["edges"]["tp"] > 0
+    assert sorted(out["per_sequence_edges"]) == ["s0", "s1", "s2"]
+    assert np.sum(list(out["per_sequence_edges"].values()), axis=0).tolist() == edges.counters()
+    # Each sequence's own metrics, averaged (not the pooled numbers).
+    own = [summarize_counters(c) for c in out["per_sequence"].values()]
+    own_edges = [summarize_edge_counters(c) for c in out["per_sequence_edges"].values()]
+    mean = out["sequence_mean"]
+    assert set(mean) == {"M-F", "Detect", "C-F", "C-F (edges)"}
+    for key in ("M-F", "Detect", "C-F"):
+        assert mean[key] == pytest.approx(np.mean([m[key] for m in own]), abs=1e-12), key
+    assert mean["C-F (edges)"] == pytest.approx(np.mean([m["C-F"] for m in own_edges]), abs=1e-12)
+    assert mean["M-F"] != pytest.approx(out["M-F"], abs=1e-9)  # the per-sequence mean is another number
+    # Computed without per_sequence as well, and the same.
+    plain = score_graphs(gts, preds[:8], assoc_thresh=0.3)
+    assert plain["sequence_mean"] == mean and plain["edges"] == out["edges"]
+    assert "per_sequence_edges" not in plain

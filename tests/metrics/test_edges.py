@@ -1,0 +1,175 @@
+"""C-F (edges): the worked cases of docs/metrics.md, each against STSU's C-F where the two differ."""
+
+import numpy as np
+import pytest
+
+from lanegraph.experiments.speed import random_lane_graphs
+from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.metrics.edges import EdgeMetrics, summarize_edge_counters, super_lanes
+from lanegraph.metrics.stsu import STSUMetrics
+
+
+def lane(x0, z0, x1, z1):
+    return [[x0, z0], [(x0 + x1) / 2, (z0 + z1) / 2], [x1, z1]]
+
+
+# A 3-lane junction: A straight on into B, or left into C (A has two successors: no continuation).
+JUNCTION = LaneGraph(np.array([lane(0, 5, 0, 25), lane(0, 25, 0, 45), [[0, 25], [0, 35], [-10, 40]]]),
+                     edges=np.array([[0, 1], [0, 2]]))
+EPS_F = 2 * (2 / 2.0001) ** 2 / (2 * 2 / 2.0001 + 0.001)  # C-F of a perfect score: tp / (tp + 1e-4) both ways
+
+
+def pred(cp, edges=(), scores=None, edge_scores=None):
+    cp = np.asarray(cp, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    return LaneGraph(cp, np.full(len(cp), 0.9) if scores is None else scores, edges,
+                     np.full(len(edges), 0.9) if edge_scores is None else edge_scores)
+
+
+def edges_of(*pairs, **kw):
+    m = EdgeMetrics(**kw)
+    for p, g in pairs:
+        m.update(p, g)
+    return m.compute()
+
+
+def stsu_of(*pairs):
+    m = STSUMetrics()
+    for p, g in pairs:
+        m.update(p, g)
+    return m.compute()
+
+
+def test_a_perfect_junction_scores_one():
+    r = edges_of((pred(JUNCTION.control_points, [[0, 1], [0, 2]]), JUNCTION))
+    assert (r["tp"], r["fp"], r["fn"], r["gt_edges"], r["samples"]) == (2, 0, 0, 2, 1)
+    assert r["C-F"] == pytest.approx(EPS_F, abs=1e-12) and r["C-F"] > 0.999
+    assert r["C-R"] == pytest.approx(2 / 2.0001)
+    # A missed edge is an FN; the same super-edge found twice (a duplicate of A) counts once.
+    r = edges_of((pred(JUNCTION.control_points[[0, 1, 2, 0]], [[0, 1], [3, 1]]), JUNCTION))
+    assert (r["tp"], r["fp"], r["fn"]) == (1, 0, 1)
+
+
+def test_linked_duplicates_of_one_lane_earn_nothing():
+    one = LaneGraph(np.array([lane(0, 5, 0, 40)]))
+    dup = pred([lane(0, 5, 0, 40), lane(0.3, 5, 0.3, 40)], [[0, 1], [1, 0]])
+    r = edges_of((dup, one))
+    assert (r["tp"], r["fp"], r["fn"]) == (0, 0, 0) and r["C-F"] == 0
+    assert stsu_of((dup, one))["C-F"] > 0.999  # STSU: both same-lane pairs are TPs
+
+
+def test_no_ground_truth_edges_stsu_near_one_edges_zero():
+    # Three frames of two parallel lanes, no edges; each lane predicted twice, the copies linked.
+    gt = LaneGraph(np.array([lane(0, 5, 0, 45), lane(3.5, 5, 3.5, 45)]))
+    p = pred([lane(0, 5, 0, 45), lane(0.2, 5, 0.2, 45), lane(3.5, 5, 3.5, 45), lane(3.3, 6, 3.3, 45)],
+             [[0, 1], [1, 0], [2, 3], [3, 2]])
+    stsu = stsu_of(*[(p, gt)] * 3)
+    assert stsu["C-F"] > 0.999 and stsu["C-P"] > 0.999  # 12 "correct" connections
+    r = edges_of(*[(p, gt)] * 3)
+    assert (r["tp"], r["fp"], r["fn"], r["gt_edges"]) == (0, 0, 0, 0) and r["C-F"] == 0
+
+
+def test_a_lane_split_in_two_is_one_super_lane():
+    # g → h: one straight lane split at z = 24 (smooth, single successor / predecessor); h forks sharply
+    # right into k and left into m.
+    gt = LaneGraph(np.array([lane(0, 2, 0, 24), lane(0, 24, 0, 46), [[0, 46], [8, 48], [16, 48]],
+                             [[0, 46], [-8, 48], [-16, 48]]]), edges=np.array([[0, 1], [1, 2], [1, 3]]))
+    groups, rings, _, s_edges = super_lanes(gt)
+    assert groups == [[0, 1], [2], [3]] and rings == [False] * 3 and s_edges == {(0, 1), (0, 2)}
+    whole = pred([lane(0, 2, 0, 46), gt.control_points[2], gt.control_points[3]], [[0, 1], [0, 2]])
+    r = edges_of((whole, gt))
+    assert (r["tp"], r["fp"], r["fn"], r["gt_edges"]) == (2, 0, 0, 2)  # g → h is no super-edge: no FN
+    # The whole-chain prediction is beyond the gate from each piece alone (0.058): only the run g + h
+    # catches it. Without it, both of its edges would be FPs.
+    alone = LaneGraph(gt.control_points[:1])
+    assert EdgeMetrics().assign(whole, alone)[1].tolist() == [-1, -1, -1]
+    # Predicting the pieces and linking them is ignored, like duplicates.
+    pieces = pred(gt.control_points, [[0, 1], [1, 2], [1, 3]])
+    assert (edges_of((pieces, gt))["tp"], edges_of((pieces, gt))["fp"]) == (2, 0)
+    assert stsu_of((whole, gt))["C-R"] < 0.7  # STSU: g → h not found, an FN
+
+
+def test_a_sharp_single_successor_stays_a_real_edge():
+    sharp = LaneGraph(np.array([lane(0, 2, 0, 20), [[0, 20], [8, 28], [20, 30]]]), edges=np.array([[0, 1]]))  # 45°
+    assert super_lanes(sharp)[3] == {(0, 1)}
+    assert edges_of((pred(sharp.control_points, [[0, 1]]), sharp))["tp"] == 1
+    assert edges_of((pred(sharp.control_points), sharp))["fn"] == 1
+    # The same turn joined smoothly (start tangent along g's end): one lane, the edge ignored.
+    smooth = LaneGraph(np.array([lane(0, 2, 0, 20), [[0, 20], [0, 28], [8, 34]]]), edges=np.array([[0, 1]]))
+    assert super_lanes(smooth)[3] == set()
+    r = edges_of((pred(smooth.control_points, [[0, 1]]), smooth))
+    assert (r["tp"], r["fp"], r["fn"]) == (0, 0, 0)
+    # The angle limit is a parameter: at 50° the sharp joint counts as smooth.
+    assert super_lanes(sharp, joint_angle_deg=50.0)[3] == set()
+
+
+def test_a_roundabout_ring_with_an_entry():
+    # Four 90° quadratic arcs of a circle (radius 10 m, centre (0, 30)), counter-clockwise, and an entry
+    # lane into the first; the entry gives piece 0 two predecessors, so 3 → 0 is not a continuation.
+    c, r, k = np.array([0.0, 30.0]), 10.0, 1 / np.cos(np.pi / 4)
+    ang = lambda a: np.array([np.cos(a), np.sin(a)])
+    arcs = [[c + r * ang(a), c + r * k * ang(a + np.pi / 4), c + r * ang(a + np.pi / 2)]
+            for a in np.arange(4) * np.pi / 2 - np.pi / 2]
+    entry = lane(0, 2, 0, 20)
+    gt = LaneGraph(np.array(arcs + [entry]), edges=np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 0]]))
+    groups, rings, _, s_edges = super_lanes(gt)
+    assert groups == [[0, 1, 2, 3], [4]] and rings == [False, False] and s_edges == {(1, 0)}
+    p = pred(gt.control_points, [[0, 1], [1, 2], [2, 3], [3, 0], [4, 0]])
+    r = edges_of((p, gt))
+    assert (r["tp"], r["fp"], r["fn"]) == (1, 0, 0)
+    # Without the entry the ring closes on itself: one super-lane, no super-edge at all.
+    ring = LaneGraph(np.array(arcs), edges=np.array([[0, 1], [1, 2], [2, 3], [3, 0]]))
+    groups, rings, _, s_edges = super_lanes(ring)
+    assert groups == [[0, 1, 2, 3]] and rings == [True] and s_edges == set()
+
+
+def test_an_edge_to_an_unassigned_prediction_is_a_false_positive():
+    # The perfect junction plus a lane 15 m to the side (nowhere near any ground truth) linked from A,
+    # and the reversed edge B → A (assigned ends, no such super-edge).
+    cp = np.concatenate([JUNCTION.control_points, [lane(15, 5, 15, 40)]])
+    r = edges_of((pred(cp, [[0, 1], [0, 2], [0, 3], [1, 0]]), JUNCTION))
+    assert (r["tp"], r["fp"], r["fn"]) == (2, 2, 0)
+    assert r["C-P"] == pytest.approx(2 / 4.0001) and r["C-F"] == pytest.approx(0.6662, abs=1e-4)
+    # A lane 3 m beside its ground truth is beyond the gate (0.06 > 0.05): its edge is an FP too.
+    off = pred(np.concatenate([JUNCTION.control_points[:1] + [3.0, 0.0], JUNCTION.control_points[1:]]), [[0, 1]])
+    r = edges_of((off, JUNCTION))
+    assert (r["tp"], r["fp"], r["fn"]) == (0, 1, 2)
+
+
+def test_counters_add_up():
+    gts, preds = random_lane_graphs(8, lanes=6, seed=11)
+    a, b, union = EdgeMetrics(assoc_thresh=0.2), EdgeMetrics(assoc_thresh=0.2), EdgeMetrics(assoc_thresh=0.2)
+    for k, (g, p) in enumerate(zip(gts, preds)):
+        (a if k % 3 else b).update(p, g)
+        union.update(p, g)
+    total = np.add(a.counters(), b.counters())
+    assert total.tolist() == union.counters()
+    assert summarize_edge_counters(total) == union.compute()
+    assert union.compute()["tp"] > 0 and union.compute()["fp"] > 0 and union.compute()["fn"] > 0  # a real mix
+    with pytest.raises(ValueError, match="counters"):
+        summarize_edge_counters([1.0, 2.0])
+
+
+def test_self_pairs_and_sub_threshold_scores_never_count():
+    cp = JUNCTION.control_points
+    loops = pred(cp, [[0, 0], [1, 1], [2, 2]])
+    r = edges_of((loops, JUNCTION))
+    assert (r["tp"], r["fp"], r["fn"]) == (0, 0, 2)
+    # An edge at exactly the edge threshold, and one to a lane at exactly the existence threshold.
+    weak = pred(cp, [[0, 1], [0, 2]], scores=np.array([0.9, 0.9, 0.3]), edge_scores=np.array([0.4, 0.9]))
+    r = edges_of((weak, JUNCTION))
+    assert (r["tp"], r["fp"], r["fn"]) == (0, 0, 2)
+    r = edges_of((weak, JUNCTION), exist_thresh=0.29, assoc_thresh=0.39)
+    assert (r["tp"], r["fp"], r["fn"]) == (2, 0, 0)
+    # A self-pair of an unassigned lane is no FP either; a repeated edge counts once.
+    far = pred([lane(15, 5, 15, 40), lane(-15, 5, -15, 40)], [[0, 0], [0, 1], [0, 1]])
+    assert edges_of((far, JUNCTION))["fp"] == 1
+
+
+def test_samples_without_lanes_or_predictions():
+    nothing = LaneGraph.empty()
+    p = pred([lane(0, 5, 0, 25), lane(0, 25, 0, 45)], [[0, 1], [1, 0], [0, 0]])
+    r = edges_of((p, nothing))
+    assert (r["tp"], r["fp"], r["fn"], r["gt_edges"]) == (0, 2, 0, 0)
+    r = edges_of((LaneGraph.empty(), JUNCTION))
+    assert (r["tp"], r["fp"], r["fn"], r["gt_edges"]) == (0, 0, 2, 2) and r["C-F"] == 0
