@@ -200,11 +200,48 @@ def _evaluate(checkpoint: str, seqs: list, past: int, future: int, spacing_s: fl
 
 
 def _metrics(m: dict) -> dict:
-    """What the document shows of an evaluation: the three metrics, their parts, the strict variant, and
-    each sequence's counters (for the paired bootstrap)."""
+    """What the document shows of an evaluation: the three metrics, their parts, the strict variant, C-F
+    (edges), the means over sequences, and each sequence's counters (for the paired bootstrap)."""
     return {k: m[k] for k in ("M-F", "Detect", "C-F", "mean_precision", "mean_recall", "C-P", "C-R")} | {
         "samples": m["samples"], "strict": {k: m["strict"][k] for k in ("M-F", "Detect", "C-F")},
-        "per_sequence": m["per_sequence"]}
+        "edges": {k: m["edges"][k] for k in ("C-F", "C-P", "C-R", "tp", "fp", "fn")},
+        "sequence_mean": m["sequence_mean"], "per_sequence": m["per_sequence"],
+        "per_sequence_edges": m["per_sequence_edges"]}
+
+
+# Metrics a claim is checked on beyond STSU's own keys ("M-F", "C-F", ...): how to read each off an evaluation.
+EDGES, SEQ_MEAN = "C-F (edges)", "M-F (sequence mean)"
+
+
+def metric_value(e: dict, metric: str) -> float | None:
+    """An evaluation's ``metric`` (a fraction), or None where the evaluation predates it."""
+    if metric == EDGES:
+        return e["edges"]["C-F"] if "edges" in e else None
+    if metric == SEQ_MEAN:
+        if "sequence_mean" in e:
+            return e["sequence_mean"]["M-F"]
+        if "per_sequence" in e:  # older records: from each sequence's own counters
+            from lanegraph.metrics.stsu import summarize_counters
+
+            own = [summarize_counters(c)["M-F"] for c in e["per_sequence"].values()]
+            return sum(own) / len(own) if own else None
+        return None
+    return e[metric]
+
+
+def _bootstrap_input(e: dict, metric: str):
+    """(per-sequence counters, summariser, key) for :func:`~lanegraph.metrics.bootstrap.paired_bootstrap`, or None."""
+    from lanegraph.metrics.edges import summarize_edge_counters
+    from lanegraph.metrics.stsu import summarize_counters
+
+    if metric == EDGES:
+        return (e["per_sequence_edges"], summarize_edge_counters, "C-F") if "per_sequence_edges" in e else None
+    if "per_sequence" not in e:
+        return None
+    if metric == SEQ_MEAN:  # a mean over sequences is a ratio of sums too: (Σ M-F_s, Σ 1)
+        per = {s: [summarize_counters(c)["M-F"], 1.0] for s, c in e["per_sequence"].items()}
+        return per, lambda c: {"M-F": c[0] / c[1]}, "M-F"
+    return e["per_sequence"], summarize_counters, metric
 
 
 def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool) -> dict:
@@ -320,6 +357,9 @@ def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
 
 
 # Each claim: the comparisons (a, b, metric, margin, strict) that must all hold: a − b > margin (strict) or ≥ margin.
+# The paper's five findings on STSU's metrics (its tables use them), then the connectivity findings on C-F
+# (edges), which does not pay for linked duplicates, the M-F ordering on the mean over sequences (pooled M-F
+# weighs the sequences with many lanes most), and the target a sound method should reach.
 CLAIMS = [
     ("Ours(3) > Ours(1) > STSU(1) in M-F", [("Ours(3)", "Ours(1)", "M-F", 0.0, True),
                                             ("Ours(1)", "STSU(1)", "M-F", 0.0, True)]),
@@ -328,36 +368,51 @@ CLAIMS = [
     ("STETR(3) > STSU(1) in C-F", [("STETR(3)", "STSU(1)", "C-F", 0.0, True)]),
     ("in the ablation, adding future frames raises M-F",
      [(f"Ours(p{p},f{f + 1})", f"Ours(p{p},f{f})", "M-F", 0.0, True) for p in range(3) for f in range(2)]),
+    (f"Ours(3) > Ours(1) > STSU(1) in {SEQ_MEAN}", [("Ours(3)", "Ours(1)", SEQ_MEAN, 0.0, True),
+                                                    ("Ours(1)", "STSU(1)", SEQ_MEAN, 0.0, True)]),
+    (f"Ours(3) ≥ STSU(1) + 2 points in {EDGES}", [("Ours(3)", "STSU(1)", EDGES, 0.02, False)]),
+    (f"STETR(3) > STSU(1) in {EDGES}", [("STETR(3)", "STSU(1)", EDGES, 0.0, True)]),
+    (f"target: Ours(3) ≥ STSU(1) + 1 point in M-F (pooled and sequence mean), > in {EDGES}",
+     [("Ours(3)", "STSU(1)", "M-F", 0.01, False), ("Ours(3)", "STSU(1)", SEQ_MEAN, 0.01, False),
+      ("Ours(3)", "STSU(1)", EDGES, 0.0, True)]),
 ]
 
 
 def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
-    """The paper's findings checked: per claim ``claim``, ``holds``, ``numbers`` (text, %) and
-    ``comparisons`` — each a − b with its paired-bootstrap interval over the test sequences
-    (:func:`~lanegraph.metrics.bootstrap.paired_bootstrap`; None where an evaluation lacks per-sequence counters)."""
+    """The paper's findings checked: per claim ``claim``, ``holds`` (None where an evaluation predates a
+    metric it needs), ``numbers`` (text, %) and ``comparisons`` — each a − b with its paired-bootstrap
+    interval over the test sequences (:func:`~lanegraph.metrics.bootstrap.paired_bootstrap`; None where an
+    evaluation lacks per-sequence counters)."""
     from lanegraph.metrics.bootstrap import paired_bootstrap
 
     def v(key, metric):
-        return 100 * evals[key][metric]
+        x = metric_value(evals[key], metric)
+        return "–" if x is None else f"{100 * x:.2f}"
 
-    numbers = {
-        CLAIMS[0][0]: f"{v('Ours(3)', 'M-F'):.2f} / {v('Ours(1)', 'M-F'):.2f} / {v('STSU(1)', 'M-F'):.2f}",
-        CLAIMS[1][0]: f"{v('Ours(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}",
-        CLAIMS[2][0]: f"{v('PostMerge(3)', 'M-F'):.2f} vs {v('STSU(1)', 'M-F'):.2f}",
-        CLAIMS[3][0]: f"{v('STETR(3)', 'C-F'):.2f} vs {v('STSU(1)', 'C-F'):.2f}",
-        CLAIMS[4][0]: "M-F by past (rows) × future (columns): " + "; ".join(
-            " ".join(f"{v(f'Ours(p{p},f{f})', 'M-F'):.2f}" for f in range(3)) for p in range(3)),
-    }
     out = []
     for claim, comparisons in CLAIMS:
+        if claim.startswith("in the ablation"):
+            numbers = "M-F by past (rows) × future (columns): " + "; ".join(
+                " ".join(v(f"Ours(p{p},f{f})", "M-F") for f in range(3)) for p in range(3))
+        else:  # each comparison's two values, once per method: "a / b / c" for a chain, "a vs b" for a pair
+            keys = list(dict.fromkeys(k for a, b, *_ in comparisons for k in (a, b)))
+            metrics = list(dict.fromkeys(m for _, _, m, *_ in comparisons))
+            numbers = "; ".join((f"{m}: " if len(metrics) > 1 else "") + (" / " if len(keys) > 2 else " vs ").join(
+                v(k, m) for k in keys) for m in metrics)
         holds, rows = True, []
         for a, b, metric, margin, strict in comparisons:
-            d = evals[a][metric] - evals[b][metric]
-            holds &= bool(d > margin if strict else d >= margin)
-            boot = (paired_bootstrap(evals[a]["per_sequence"], evals[b]["per_sequence"], metric, margin, resamples)
-                    if "per_sequence" in evals[a] and "per_sequence" in evals[b] else None)
+            va, vb = metric_value(evals[a], metric), metric_value(evals[b], metric)
+            if va is None or vb is None:
+                holds, d = None, None
+            else:
+                d = va - vb
+                if holds is not None:
+                    holds &= bool(d > margin if strict else d >= margin)
+            ia, ib = _bootstrap_input(evals[a], metric), _bootstrap_input(evals[b], metric)
+            boot = (paired_bootstrap(ia[0], ib[0], ia[2], margin, resamples, summarize=ia[1])
+                    if d is not None and ia is not None and ib is not None else None)
             rows.append({"a": a, "b": b, "metric": metric, "margin": margin, "difference": d, "bootstrap": boot})
-        out.append({"claim": claim, "holds": holds, "numbers": numbers[claim], "comparisons": rows})
+        out.append({"claim": claim, "holds": holds, "numbers": numbers, "comparisons": rows})
     return out
 
 
@@ -481,17 +536,22 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
              f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "
              f"(first {1 if s['smoke'] else s['eval_limit']} sequences, "
              f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (docs/design.md §6.3). "
-             "The paper's numbers are on nuScenes, for orientation only: the domains differ.", "",
-             "| Method | Frames | M-F | Detect | C-F | paper M-F | paper Detect | paper C-F |", "|---|---|---|---|---|---|---|---|"]
+             "The paper's numbers are on nuScenes, for orientation only: the domains differ. C-F (edges) counts only "
+             "real connections (docs/metrics.md): STSU's C-F also pays for pairs of duplicates on one lane.", "",
+             "| Method | Frames | M-F | Detect | C-F | paper M-F | paper Detect | paper C-F | C-F (edges) | edge recall "
+             "| M-F, mean over sequences |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key in METHODS:
         e, p = evals[key], PAPER[key]
         frames = key[key.index("(") + 1:-1]
+        extra = [metric_value(e, EDGES), e["edges"]["C-R"] if "edges" in e else None, metric_value(e, SEQ_MEAN)]
         lines.append(f"| {key.split('(')[0]} | {frames} | {100 * e['M-F']:.2f} | {100 * e['Detect']:.2f} | "
-                     f"{100 * e['C-F']:.2f} | {p[0]} | {p[1]} | {p[2]} |")
+                     f"{100 * e['C-F']:.2f} | {p[0]} | {p[1]} | {p[2]} | "
+                     + " | ".join("–" if x is None else f"{100 * x:.2f}" for x in extra) + " |")
     checks = paper_checks(evals)
     lines += ["", "## The paper's findings, checked", "", "| claim | holds | numbers (%) |", "|---|---|---|"]
     for c in checks:
-        lines.append(f"| {c['claim']} | {'yes' if c['holds'] else '**no**'} | {c['numbers']} |")
+        verdict = "not measured" if c["holds"] is None else ("yes" if c["holds"] else "**no**")
+        lines.append(f"| {c['claim']} | {verdict} | {c['numbers']} |")
     rows = [r for c in checks for r in c["comparisons"] if r["bootstrap"] is not None]
     if rows:
         n = rows[0]["bootstrap"]["sequences"]

@@ -9,18 +9,22 @@ percentile interval.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from lanegraph.metrics.stsu import summarize_counters
 
 
 def paired_bootstrap(a: dict[str, list[float]], b: dict[str, list[float]], metric: str, margin: float = 0.0,
-                     resamples: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
+                     resamples: int = 2000, seed: int = 0, level: float = 0.95,
+                     summarize: Callable[[np.ndarray], dict] = summarize_counters) -> dict:
     """``metric`` of method ``a`` minus that of method ``b``, with its bootstrap interval.
 
     ``a`` and ``b`` map each sequence to :meth:`~lanegraph.metrics.stsu.STSUMetrics.counters` (the
     ``"per_sequence"`` of :func:`~lanegraph.metrics.score.score_graphs`); both must cover the same
-    sequences. Returns ``difference`` (on all sequences), ``low`` and ``high`` (the central ``level``
+    sequences. ``summarize`` turns a sum of counters into the metrics (STSU's by default; e.g.
+    :func:`~lanegraph.metrics.edges.summarize_edge_counters` for C-F (edges)). Returns ``difference`` (on all sequences), ``low`` and ``high`` (the central ``level``
     of the resampled differences), ``above_margin`` (the share of resamples where ``a`` is ahead of ``b``
     by more than ``margin``) and ``sequences``; differences and margin are fractions, like the metrics.
     """
@@ -35,8 +39,8 @@ def paired_bootstrap(a: dict[str, list[float]], b: dict[str, list[float]], metri
     rng = np.random.default_rng(seed)
     draws = rng.multinomial(len(names), np.full(len(names), 1.0 / len(names)), size=resamples)  # (R, S) counts
     sa, sb = draws @ ca, draws @ cb  # (R, C): counters summed over each resample
-    diffs = np.array([summarize_counters(x)[metric] - summarize_counters(y)[metric] for x, y in zip(sa, sb)])
+    diffs = np.array([summarize(x)[metric] - summarize(y)[metric] for x, y in zip(sa, sb)])
     tail = (1.0 - level) / 2.0
-    return {"difference": summarize_counters(ca.sum(0))[metric] - summarize_counters(cb.sum(0))[metric],
+    return {"difference": summarize(ca.sum(0))[metric] - summarize(cb.sum(0))[metric],
             "low": float(np.quantile(diffs, tail)), "high": float(np.quantile(diffs, 1.0 - tail)),
             "above_margin": float((diffs > margin).mean()), "sequences": len(names)}

@@ -29,7 +29,8 @@ def _check_method_tables(text: str, evals: dict) -> None:
     for row, key in zip(main, METHODS):
         e = evals[key]
         assert row[2:5] == [f"{100 * e[k]:.2f}" for k in ("M-F", "Detect", "C-F")], key
-        assert [float(v) for v in row[5:]] == list(PAPER[key]), key
+        assert [float(v) for v in row[5:8]] == list(PAPER[key]), key
+        assert row[8:] == [f"{100 * x:.2f}" for x in (e["edges"]["C-F"], e["edges"]["C-R"], e["sequence_mean"]["M-F"])]
     behind = _table(text, "| Method | Frames | precision |")
     for row, key in zip(behind, METHODS):
         e = evals[key]
@@ -168,7 +169,7 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
     # One row per comparison: the difference, its interval and whether it is settled, in points.
     rows = _table(text, "| comparison | metric | margin |")
     comparisons = [r for c in full for r in c["comparisons"]]
-    assert len(rows) == len(comparisons) == 11
+    assert len(rows) == len(comparisons) == 18  # the paper's 11, then sequence means, C-F (edges) and the target
     for row, r in zip(rows, comparisons):
         b = r["bootstrap"]
         assert row[:3] == [f"{r['a']} − {r['b']}", r["metric"], f"{100 * r['margin']:g}"]
@@ -179,6 +180,9 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
     stetr_row = rows[[k for k, r in enumerate(comparisons) if r["a"] == "STETR(3)"][0]]
     assert stetr_row[:3] == ["STETR(3) − STSU(1)", "C-F", "0"] and float(stetr_row[3]) < 0
     assert re.search(r"paired bootstrap over the (\d+) test sequences", text).group(1) == "4"
+    edges = checks["STETR(3) > STSU(1) in C-F (edges)"]["comparisons"][0]
+    assert edges["difference"] == evals["STETR(3)"]["edges"]["C-F"] - evals["STSU(1)"]["edges"]["C-F"]
+    assert edges["bootstrap"]["low"] <= edges["difference"] <= edges["bootstrap"]["high"]
     assert hand_written_part(text) == "" and HAND_WRITTEN not in text
     prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
     assert hand_written_part(text + "\n" + prose) == "\n" + prose
@@ -286,3 +290,30 @@ def test_road_breakdown_sums_the_sequences_of_each_kind():
             assert row[3 + METHODS.index("STETR(3)")] == "–"  # no per-sequence counters: not guessed
         rolling = table[4]
         assert rolling[1] == "1" and rolling[3] == f"{100 * summarize_counters(evals['STSU(1)']['per_sequence']['seq0'])[metric]:.2f}"
+
+
+def test_evaluations_from_before_a_metric_leave_its_claims_unmeasured():
+    """An older record (no C-F (edges), no sequence means) still makes a document: those claims say so."""
+    from lanegraph.experiments.paper_benchmark import paper_checks
+
+    old = {k: {kk: vv for kk, vv in e.items() if kk not in ("edges", "sequence_mean", "per_sequence_edges")}
+           for k, e in _fake_evaluations().items()}
+    checks = {c["claim"]: c for c in paper_checks(old, resamples=20)}
+    assert checks["STETR(3) > STSU(1) in C-F (edges)"]["holds"] is None
+    assert checks["STETR(3) > STSU(1) in C-F (edges)"]["comparisons"][0]["bootstrap"] is None
+    assert checks["STETR(3) > STSU(1) in C-F (edges)"]["numbers"] == "– vs –"
+    # Mean over sequences needs only the per-sequence STSU counters, which older records have.
+    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F (sequence mean)"]["holds"] is not None
+    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"] is True
+
+
+def test_the_sequence_mean_bootstrap_is_a_mean_of_the_sequences_own_m_f():
+    from lanegraph.experiments.paper_benchmark import SEQ_MEAN, _bootstrap_input
+    from lanegraph.metrics.stsu import summarize_counters
+
+    e = _fake_evaluations()["STSU(1)"]
+    per, summarize, key = _bootstrap_input(e, SEQ_MEAN)
+    total = [sum(c) for c in zip(*per.values())]
+    own = [summarize_counters(c)["M-F"] for c in e["per_sequence"].values()]
+    assert summarize(total)[key] == __import__("pytest").approx(sum(own) / len(own))
+    assert summarize(total)[key] == __import__("pytest").approx(e["sequence_mean"]["M-F"])
