@@ -47,6 +47,7 @@ class ModelConfig:
     neck_dropout: float = 0.5  # after the ASPP projection (DeepLab's)
     norm: str = "batch"  # neck, BEV and heads: batch | group (see lanegraph.models.normalization)
     backbone_norm: str = "batch"  # batch | group | frozen (keeps a pretrained backbone's statistics)
+    mask_unseen: bool = False  # ours: BEV tokens no frame saw are kept out of the transformer's attention (as keys)
 
 
 @dataclass
@@ -57,7 +58,8 @@ class DataConfig:
     val_limit: int | None = None
     past: int = 1
     future: int = 1
-    window_s: float = 2.0  # training: frames at random offsets within ±window
+    window_s: float = 2.0  # training: offsets uniform in [0.25 s, window] before/after; keep the test spacing inside the range (2 s: 3.0)
+    random_frames: bool = False  # training: a sample keeps a random 1 … past+future+1 of its frames, the reference always
     eval_spacing_s: float = 2.0  # evaluation: fixed spacing
     scenes_at_once: int = 8  # training order: samples of this many scenes shuffled together
 

@@ -37,6 +37,10 @@ class FrameSampling:
     Fixed (``window_s`` None): ``past`` frames at −spacing, −2·spacing, … and ``future`` frames at
     +spacing, … seconds. Random (``window_s`` set): ``past`` offsets uniform in
     [−window, −min_gap] and ``future`` ones in [min_gap, window], drawn anew per sample and epoch.
+    With ``random_frames`` (random offsets only) a sample then keeps a random number of them: the
+    window has 1 … past+future+1 frames with equal chance, the reference always among them, the
+    others a uniformly drawn subset of that size (the offsets drawn first, so those kept are the ones
+    the full window would have had).
     """
 
     past: int = 1
@@ -44,6 +48,7 @@ class FrameSampling:
     spacing_s: float = 2.0
     window_s: float | None = None
     min_gap_s: float = 0.25
+    random_frames: bool = False
 
     def offsets(self, rng: np.random.Generator | None) -> np.ndarray:
         if self.window_s is None or rng is None:
@@ -52,6 +57,11 @@ class FrameSampling:
         else:
             past = np.sort(rng.uniform(-self.window_s, -self.min_gap_s, self.past))
             future = np.sort(rng.uniform(self.min_gap_s, self.window_s, self.future))
+            if self.random_frames:
+                n_other = self.past + self.future
+                keep = np.zeros(n_other, dtype=bool)
+                keep[rng.choice(n_other, int(rng.integers(0, n_other + 1)), replace=False)] = True
+                past, future = past[keep[:self.past]], future[keep[self.past:]]
         return np.concatenate([past, [0.0], future])
 
 
@@ -134,7 +144,8 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         sequences: objects with the :class:`~lanegraph.data.sequence_format.Sequence` interface.
         sampling: which frames accompany each reference frame.
         grid: the BEV target grid (for the centerline raster).
-        seed: random offsets are drawn from (seed, epoch, index), so runs are reproducible.
+        seed: random offsets (and, with ``random_frames``, which frames are kept) are drawn from
+            (seed, epoch, index), so runs are reproducible.
         positions: reference frames per sequence (positions in its frame list) instead of its labelled
             frames — for prediction, where frames need no label (their samples then carry an empty
             ground truth and ``labelled`` False).

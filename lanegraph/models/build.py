@@ -37,7 +37,7 @@ def _build_model(cfg: ModelConfig) -> nn.Module:
 
         return TemporalBEVModel(feature_channels=cfg.feature_channels, output_stride=cfg.output_stride,
                                 fov_grid=default_model_fov_grid(cfg.bev_resolution_m), aggregation=cfg.aggregation,
-                                alignment=cfg.alignment,
+                                alignment=cfg.alignment, mask_unseen=cfg.mask_unseen,
                                 bev_downsample=cfg.bev_downsample, **common)
     if cfg.kind in ("stsu", "stetr"):
         from lanegraph.models.image_plane import STETRModel, STSUModel

@@ -96,7 +96,13 @@ class STETRModel(nn.Module):
     def forward(self, images, K, cam_from_ref_ground, frame_mask=None, ref: torch.Tensor | None = None) -> dict:
         b, t = images.shape[:2]
         images, K = fit_images_to_model(images, K, self.image_size)
-        feats = self.encoder(images.flatten(0, 1))  # (B·T, D, h, w)
+        if frame_mask is None or bool(frame_mask.all()):
+            feats = self.encoder(images.flatten(0, 1))  # (B·T, D, h, w)
+        else:  # padding frames skip the encoder (their tokens are masked below): zeros
+            real = frame_mask.to(images.device).flatten()
+            sub = self.encoder(images.flatten(0, 1)[real])
+            feats = sub.new_zeros((b * t,) + sub.shape[1:])
+            feats[real] = sub
         d, h, w = feats.shape[1:]
         ref = torch.zeros(b, dtype=torch.long, device=images.device) if ref is None else ref.to(images.device)
         offsets = torch.arange(t, device=images.device)[None] - ref[:, None]  # (B, T), negative for the past

@@ -10,6 +10,11 @@ frame's *own* BEV and the residual block runs there; only then are the maps resa
 reference BEV. The per-frame part then depends on nothing but the frame itself, so a streaming
 predictor computes it once per frame and re-aligns cached maps for every output (the paper's
 order, ``"warp"``, recomputes every frame for every reference).
+
+Padding frames of a batch (``frame_mask`` False) never reach the per-frame work: their maps and
+masks are zeros, so black images do not enter the image encoder's (or the residual block's) batch
+statistics in training. ``mask_unseen`` keeps the BEV tokens that no frame saw (visibility count 0
+on the token grid) out of the transformer's attention as keys (a sample with no seen token masks none).
 """
 
 from __future__ import annotations
@@ -52,6 +57,9 @@ class TemporalBEVModel(nn.Module):
     frame_mask (B, T) bool or None) → heads of the last decoder layer (see
     :class:`~lanegraph.models.heads.LaneHeads`) plus ``aux``: the heads of the earlier layers, and
     ``bev_visibility`` (B, 1, Y, X): how many frames saw each cell.
+
+    ``mask_unseen``: the BEV tokens no frame saw are masked out of the transformer encoder's
+    self-attention and the decoder's cross-attention (key padding mask); off, every token attends.
     """
 
     def __init__(
@@ -60,7 +68,7 @@ class TemporalBEVModel(nn.Module):
         aggregation: str = "max", d_model: int = 256, n_heads: int = 4, ffn_dim: int = 512, n_encoder: int = 4,
         n_decoder: int = 4, n_queries: int = 100, dropout: float = 0.1, neck_dropout: float = 0.5, bev_downsample: int = 4,
         visibility: VisibilityLimits = VisibilityLimits(min_depth_m=0.5, min_depression_deg=1.0, max_range_m=70.0),
-        alignment: str = "warp",
+        alignment: str = "warp", mask_unseen: bool = False,
     ) -> None:
         super().__init__()
         if aggregation not in ("max", "mean"):
@@ -68,6 +76,7 @@ class TemporalBEVModel(nn.Module):
         if alignment not in ("warp", "resample"):
             raise ValueError(f"alignment: expected 'warp' or 'resample', got {alignment!r}")
         self.alignment = alignment
+        self.mask_unseen = mask_unseen
         if bev_downsample not in (1, 2, 4, 8):
             raise ValueError(f"bev_downsample: expected 1, 2, 4 or 8, got {bev_downsample}")
         self.image_size = tuple(image_size)
@@ -78,7 +87,8 @@ class TemporalBEVModel(nn.Module):
         self.frame_block = ResidualBlock(feature_channels)
         stages: list[nn.Module] = []
         c = feature_channels
-        for _ in range({1: 0, 2: 1, 4: 2, 8: 3}[bev_downsample]):
+        self.token_pools = {1: 0, 2: 1, 4: 2, 8: 3}[bev_downsample]  # the BEV CNN's 2× max-pools (ceil mode)
+        for _ in range(self.token_pools):
             stages += [nn.MaxPool2d(2, ceil_mode=True), ResidualBlock(c, out_channels=min(2 * c, d_model))]
             c = min(2 * c, d_model)
         self.bev_cnn = nn.Sequential(*stages, nn.Conv2d(c, d_model, 1))
@@ -106,29 +116,45 @@ class TemporalBEVModel(nn.Module):
         reference's own ``cam_from_ref_ground`` is its camera mounting), ignored with ``"warp"``."""
         b, t = images.shape[:2]
         images, K = fit_images_to_model(images, K, self.image_size)
-        frames, masks = self.frame_maps(images.flatten(0, 1), K.flatten(0, 1), cam_from_ref_ground, ref)
+        real = None
+        if frame_mask is not None and not bool(frame_mask.all()):
+            real = frame_mask.to(images.device).flatten()  # padding frames skip the per-frame work
+        frames, masks = self.frame_maps(images.flatten(0, 1), K.flatten(0, 1), cam_from_ref_ground, ref, real)
         bev, mask = frames.unflatten(0, (b, t)), masks.unflatten(0, (b, t))
         return self.decode(bev, mask, frame_mask)
 
     def frame_maps(self, images: torch.Tensor, K: torch.Tensor, cam_from_ref_ground: torch.Tensor,
-                   ref: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+                   ref: torch.Tensor | None, real: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-frame work: images (B·T, 3, H, W) at the model's size → BEV maps (B·T, C, Y, X) and masks in the
         reference frame. ``alignment="warp"``: image features warped straight into the reference BEV, then the
         residual block; ``"resample"``: warped into the frame's own BEV and the residual block applied there
-        (what a streaming predictor caches, :meth:`own_frame_maps`), then resampled into the reference BEV."""
+        (what a streaming predictor caches, :meth:`own_frame_maps`), then resampled into the reference BEV.
+
+        ``real`` (B·T,) bool or None (all real): only those frames go through the image encoder and the
+        residual block; the others' maps and masks are zeros."""
         b, t = cam_from_ref_ground.shape[:2]
         if self.alignment == "warp":
-            feats = self.encoder(images)  # (B·T, C, H/s, W/s)
-            bev, mask = warp_to_bev(feats, K, self.image_size, cam_from_ref_ground.flatten(0, 1), self.fov_grid,
-                                    self.visibility)
-            return self.frame_block(bev) * mask, mask  # zero where unseen
+            cams = cam_from_ref_ground.flatten(0, 1)
+            if real is None:
+                return self._warped_maps(images, K, cams)
+            return tuple(_scatter_frames(x, real) for x in self._warped_maps(images[real], K[real], cams[real]))
         if ref is None:
             if t > 1:
                 raise ValueError("alignment='resample' needs ref (the reference frame's place) for more than one frame")
             ref = torch.zeros(b, dtype=torch.long, device=images.device)
-        cam_from_own = self.camera_mounting(cam_from_ref_ground, ref)
-        own, own_mask = self.own_frame_maps(images, K, cam_from_own.repeat_interleave(t, dim=0))
+        cam_from_own = self.camera_mounting(cam_from_ref_ground, ref).repeat_interleave(t, dim=0)
+        if real is None:
+            own, own_mask = self.own_frame_maps(images, K, cam_from_own)
+        else:  # zero maps with zero masks resample to zeros
+            own, own_mask = (_scatter_frames(x, real) for x in self.own_frame_maps(images[real], K[real], cam_from_own[real]))
         return self.align_own_maps(own, own_mask, cam_from_ref_ground, ref)
+
+    def _warped_maps(self, images: torch.Tensor, K: torch.Tensor, cam_from_ref_ground: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``alignment="warp"``'s per-frame work on N frames: (N, C, Y, X) maps in the reference BEV and masks."""
+        feats = self.encoder(images)  # (N, C, H/s, W/s)
+        bev, mask = warp_to_bev(feats, K, self.image_size, cam_from_ref_ground, self.fov_grid, self.visibility)
+        return self.frame_block(bev) * mask, mask  # zero where unseen
 
     @staticmethod
     def camera_mounting(cam_from_ref_ground: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
@@ -166,6 +192,24 @@ class TemporalBEVModel(nn.Module):
         x = self.bev_cnn(bev)  # (B, D, y, x)
         d, y, xw = x.shape[1:]
         pos = sine_embedding_2d(y, xw, d, device=x.device).flatten(1).T[None].expand(b, -1, -1)  # (B, y·x, D)
-        hs = self.transformer(x.flatten(2).transpose(1, 2), pos)  # (L, B, Q, D)
+        unseen = self.unseen_tokens(count) if self.mask_unseen else None
+        hs = self.transformer(x.flatten(2).transpose(1, 2), pos, unseen)  # (L, B, Q, D)
         outs = [self.heads(h) for h in hs]
         return {**outs[-1], "aux": outs[:-1], "bev_visibility": count, "centerline_logits": self.centerline_head(bev)}
+
+    def unseen_tokens(self, count: torch.Tensor) -> torch.Tensor:
+        """Visibility counts (B, 1, Y, X) → (B, y·x) bool, True for the BEV tokens no frame saw (the count
+        max-pooled as the BEV CNN pools); a sample with no seen token gets none masked (attention over
+        no key at all has no value)."""
+        vis = count
+        for _ in range(self.token_pools):
+            vis = F.max_pool2d(vis, 2, ceil_mode=True)
+        unseen = vis.flatten(1) <= 0
+        return unseen & ~unseen.all(dim=1, keepdim=True)
+
+
+def _scatter_frames(x: torch.Tensor, real: torch.Tensor) -> torch.Tensor:
+    """Maps of the real frames (N, ...) → (len(real), ...) with zeros where ``real`` is False."""
+    out = x.new_zeros((real.shape[0],) + x.shape[1:])
+    out[real] = x
+    return out

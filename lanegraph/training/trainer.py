@@ -99,7 +99,8 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         d = cfg.data
         self.train_set = LaneGraphDataset(open_sequences(d.train, "train", d.train_limit),
-                                          FrameSampling(d.past, d.future, window_s=d.window_s), seed=cfg.seed)
+                                          FrameSampling(d.past, d.future, window_s=d.window_s,
+                                                        random_frames=d.random_frames), seed=cfg.seed)
         self.val_set = LaneGraphDataset(open_sequences(d.val, "val", d.val_limit),
                                         FrameSampling(d.past, d.future, spacing_s=d.eval_spacing_s), seed=cfg.seed)
         if not len(self.train_set):

@@ -112,3 +112,62 @@ def test_cached_sequences_read_each_frame_once_and_stay_bounded():
     for i in range(len(ds)):
         LaneGraphDataset([small], FrameSampling(1, 1, spacing_s=1.0))[i]
     assert len(small._store.images) == 4  # bounded
+
+
+def test_random_frames_keep_one_to_all_frames_with_the_reference_reproducibly():
+    sampling = FrameSampling(past=1, future=1, window_s=2.0, random_frames=True)
+    a = LaneGraphDataset(_synthetic(1), sampling, seed=3)
+    b = LaneGraphDataset(_synthetic(1), sampling, seed=3)
+    sizes, windows = [], set()
+    for epoch in range(40):
+        a.set_epoch(epoch)
+        b.set_epoch(epoch)
+        for item in range(4, 9):  # t = 2 … 4 s of a 6 s sequence: every offset within ±2 s exists
+            positions, ref, missing = a.frame_positions(item)
+            assert (positions, ref, missing) == b.frame_positions(item)  # from (seed, epoch, item)
+            ref_pos = a.index[item][1]
+            assert positions[ref] == ref_pos and missing == 0  # dropped frames are not "missing" ones
+            assert positions == sorted(positions) and all(0 < abs(p - ref_pos) <= 24 for p in positions if p != ref_pos)
+            sizes.append(len(positions))
+            windows.add(tuple(np.sign(np.array(positions) - ref_pos)))
+    assert set(sizes) == {1, 2, 3}
+    assert all(abs(sizes.count(n) / len(sizes) - 1 / 3) < 0.12 for n in (1, 2, 3))
+    assert windows == {(0,), (-1, 0), (0, 1), (-1, 0, 1)}  # two frames: the past one or the future one
+    # A sample holds the frames it says.
+    a.set_epoch(0)
+    s = a[6]
+    assert s.images.shape[0] == s.offsets_s.shape[0] == len(a.frame_positions(6)[0]) and s.offsets_s[s.ref] == 0
+    # Another seed draws other windows.
+    c = LaneGraphDataset(_synthetic(1), sampling, seed=4)
+    assert [c.frame_positions(i) for i in range(4, 9)] != [a.frame_positions(i) for i in range(4, 9)]
+
+
+def test_random_frames_sizes_and_subsets_are_uniform():
+    sampling = FrameSampling(past=2, future=2, window_s=3.0, random_frames=True)
+    full = FrameSampling(past=2, future=2, window_s=3.0)
+    sizes, kept_past = np.zeros(6), 0
+    for k in range(3000):
+        off = sampling.offsets(np.random.default_rng([0, 0, k]))
+        assert (off == 0).sum() == 1 and np.all(np.diff(off) > 0)
+        assert set(off) <= set(full.offsets(np.random.default_rng([0, 0, k])))  # kept offsets: the full window's
+        sizes[len(off)] += 1
+        kept_past += int((off < 0).sum())
+    np.testing.assert_allclose(sizes[1:] / 3000, 0.2, atol=0.03)  # 1 … 5 frames, equally often
+    assert abs(kept_past / sizes[1:].dot(np.arange(5)) - 0.5) < 0.03  # past and future frames kept alike
+    # Off (the default), and in evaluation (fixed spacing), every frame is requested.
+    assert len(full.offsets(np.random.default_rng(0))) == 5
+    fixed = FrameSampling(past=2, future=2, spacing_s=2.0, random_frames=True)
+    np.testing.assert_array_equal(fixed.offsets(None), [-4.0, -2.0, 0.0, 2.0, 4.0])
+    ds = LaneGraphDataset(_synthetic(1), FrameSampling(1, 1, spacing_s=2.0, random_frames=True), seed=3)
+    assert all(len(ds.frame_positions(i)[0]) == 3 for i in range(4, 9))
+
+
+def test_a_3_s_window_puts_the_2_s_test_spacing_inside_the_training_range():
+    sampling = FrameSampling(past=1, future=1, window_s=3.0)
+    offsets = np.stack([sampling.offsets(np.random.default_rng([0, 0, k])) for k in range(2000)])
+    assert offsets[:, 0].min() >= -3.0 and offsets[:, 0].max() <= -0.25
+    assert offsets[:, 2].min() >= 0.25 and offsets[:, 2].max() <= 3.0
+    assert (np.abs(offsets[:, [0, 2]]) > 2.0).mean() > 0.25  # beyond ±2 s: 2 s is no longer the edge
+    ds = LaneGraphDataset(_synthetic(1), sampling, seed=0)
+    positions, _, missing = ds.frame_positions(6)  # t = 3 s of 6 s: every offset within ±3 s exists
+    assert len(positions) == 3 and missing == 0 and all(abs(p - 36) <= 36 for p in positions)

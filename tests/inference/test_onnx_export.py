@@ -175,3 +175,45 @@ def test_bad_arguments_are_input_errors(tmp_path, exported):
     with pytest.raises(InputError, match="not found"):
         export_onnx(tmp_path / "missing.json", tmp_path / "m.onnx")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_mask_unseen_model_exports_with_its_mask_even_for_a_window_no_frame_saw(tmp_path):
+    """model.mask_unseen: the key padding mask is computed inside the aggregation graph (from the masks), so
+    ONNX Runtime gives PyTorch's outputs where some tokens are unseen and where none is seen (then none is masked)."""
+    from lanegraph.geometry.bev_warp import resample_bev
+    from lanegraph.inference.onnx_export import export_onnx
+    from lanegraph.models.checkpoint import load_model
+
+    ck = _checkpoint(tmp_path / "masked", "model.alignment=resample", "model.mask_unseen=true")
+    files = export_onnx(ck, tmp_path / "out" / "m.onnx", frames=2)
+    model, _, _ = load_model(ck)
+    model.eval()
+    assert model.mask_unseen
+    agg = ort.InferenceSession(str(files["aggregator"]), providers=["CPUExecutionProvider"])
+    g = torch.Generator().manual_seed(5)
+    K = torch.tensor([[[76.8, 0.0, 48.0], [0.0, 76.8, 32.0], [0.0, 0.0, 1.0]]])
+    mount = torch.eye(4)[None]
+    mount[0, 1, 3] = 1.5
+    with torch.no_grad():
+        maps = [model.own_frame_maps(torch.rand(1, 3, 64, 96, generator=g), K, mount) for _ in range(2)]
+    bev, mask = torch.cat([m[0] for m in maps]), torch.cat([m[1] for m in maps])
+    rel = torch.from_numpy(np.stack([_pose(0.1, 0.5, -3.0), _pose(0.0, 0.0, 0.0)]))
+    for case_mask in (mask, torch.zeros_like(mask)):
+        with torch.no_grad():
+            aligned, m = resample_bev(bev, case_mask, rel, model.fov_grid)
+            want = model.decode(aligned[None], m[None])
+            model.mask_unseen = False
+            unmasked = model.decode(aligned[None], m[None])
+            model.mask_unseen = True
+        unseen = model.unseen_tokens(want["bev_visibility"])
+        got = agg.run(None, {"bev": bev.numpy(), "mask": case_mask.numpy(), "own_from_ref_ground": rel.numpy()})
+        for name, value in zip(("control_points", "existence_logits", "edge_logits"), got):
+            assert np.isfinite(value).all(), name
+            np.testing.assert_allclose(value, want[name].numpy(), atol=TOL, rtol=0, err_msg=name)
+        diff = np.abs(got[0] - unmasked["control_points"].numpy()).max()
+        if case_mask.any():
+            assert unseen.any() and not unseen.all()
+            assert diff > 20 * TOL  # the mask is in the graph
+        else:
+            assert not unseen.any()  # nothing seen: nothing masked
+            assert diff < 1e-5

@@ -15,16 +15,17 @@ from lanegraph.sim.world import SynthConfig
 CFG = SynthConfig(width=160, height=96, duration_s=5.0, rate_hz=6.0, keyframe_every=3)
 
 
-def _model(alignment="resample"):
+def _model(alignment="resample", mask_unseen=False):
     torch.manual_seed(0)
     return TemporalBEVModel(image_size=(160, 96), backbone="resnet18", feature_channels=16, output_stride=8,
                             fov_grid=BEVGrid((-36.0, 36.0), (0.0, 60.0), 2.0), d_model=32, n_heads=2, ffn_dim=64,
-                            n_encoder=1, n_decoder=2, n_queries=10, bev_downsample=2, alignment=alignment).eval()
+                            n_encoder=1, n_decoder=2, n_queries=10, bev_downsample=2, alignment=alignment,
+                            mask_unseen=mask_unseen).eval()
 
 
-@pytest.mark.parametrize("past, future", [(1, 0), (1, 1), (2, 1)])
-def test_streaming_outputs_equal_recomputed_ones_with_one_backbone_pass_per_frame(past, future):
-    model = _model()
+@pytest.mark.parametrize("past, future, mask_unseen", [(1, 0, False), (1, 1, False), (2, 1, False), (1, 1, True)])
+def test_streaming_outputs_equal_recomputed_ones_with_one_backbone_pass_per_frame(past, future, mask_unseen):
+    model = _model(mask_unseen=mask_unseen)
     seq = LazySyntheticSequence(31, CFG)
     ds = LaneGraphDataset([seq], FrameSampling(past, future, spacing_s=1.0), positions=[range(len(seq.frames))])
     stream = StreamingPredictor(model, seq.camera, past, future, spacing_s=1.0)

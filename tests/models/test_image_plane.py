@@ -68,3 +68,20 @@ def test_gradients_reach_the_backbone():
         out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, b.ref)
         out["control_points"].sum().backward()
         assert next(model.encoder.backbone.stem.parameters()).grad.abs().sum() > 0
+
+
+def test_stetr_encodes_only_real_frames_and_padding_changes_nothing():
+    """A sample padded with a black frame: the encoder sees the real frames only, and the outputs are those
+    of the unpadded sample (train mode with batch statistics, no dropout: the padding is not in the batch)."""
+    torch.manual_seed(0)
+    model = STETRModel(**{**SMALL, "dropout": 0.0, "neck_dropout": 0.0}).train()
+    b = batch(0, 1)
+    sizes = []
+    handle = model.encoder.register_forward_pre_hook(lambda _m, args: sizes.append(args[0].shape[0]))
+    one = model(b.images[:1], b.K[:1], b.cam_from_ref_ground[:1], None, b.ref[:1])
+    padded = model(torch.cat([b.images[:1], torch.zeros_like(b.images[:1, :1])], 1), torch.cat([b.K[:1], b.K[:1, -1:]], 1),
+                   torch.cat([b.cam_from_ref_ground[:1], b.cam_from_ref_ground[:1, -1:]], 1),
+                   torch.tensor([[True, True, False]]), b.ref[:1])
+    handle.remove()
+    assert sizes == [2, 2]
+    torch.testing.assert_close(padded["control_points"], one["control_points"])

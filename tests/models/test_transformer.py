@@ -107,3 +107,19 @@ def test_samples_of_a_batch_are_independent():
     tr = _transformer()
     tokens, pos = _inputs(b=3)
     torch.testing.assert_close(tr(tokens, pos)[:, 1:2], tr(tokens[1:2], pos[1:2]), atol=1e-5, rtol=1e-5)
+
+
+def test_masked_tokens_change_nothing_and_get_no_gradient_in_training():
+    torch.manual_seed(0)
+    tr = LaneTransformer(d_model=16, n_heads=2, ffn_dim=32, n_encoder=2, n_decoder=2, n_queries=5, dropout=0.0).train()
+    tokens, pos = _inputs(s=12)
+    mask = torch.zeros(2, 12, dtype=torch.bool)
+    mask[0, :5] = True
+    mask[1, 11] = True
+    tokens.requires_grad_(True)
+    hs = tr(tokens, pos, mask)
+    hs.square().sum().backward()
+    assert tokens.grad[mask].abs().max() < 1e-6 and tokens.grad[~mask].abs().min(dim=-1).values.max() > 0
+    changed = tokens.detach().clone()
+    changed[mask] = 100 * torch.randn(int(mask.sum()), 16)
+    torch.testing.assert_close(tr(changed, pos, mask), hs.detach(), atol=1e-5, rtol=1e-5)

@@ -224,3 +224,21 @@ def test_ddp_with_two_processes_makes_the_update_of_one_process_on_the_combined_
     assert moved > 10
     losses_two = _losses(tmp_path / "two")
     assert losses_two == pytest.approx(_losses(tmp_path / "one"), rel=1e-4)
+
+
+def test_the_training_flags_reach_the_data_and_the_model(data, tmp_path):
+    from lanegraph.data.dataset import FrameSampling
+
+    default = Trainer(_cfg(data, steps=1), tmp_path / "default")
+    assert default.train_set.sampling == FrameSampling(1, 1, window_s=2.0) and not default.model.mask_unseen
+    cfg = load_config(None, _overrides(data, steps=1) + ["data.random_frames=true", "data.window_s=3.0",
+                                                         "model.mask_unseen=true"])
+    tr = Trainer(cfg, tmp_path / "flags")
+    assert tr.train_set.sampling == FrameSampling(1, 1, window_s=3.0, random_frames=True)
+    assert tr.val_set.sampling == FrameSampling(1, 1, spacing_s=2.0)  # evaluation: fixed spacing, every frame
+    assert tr.model.mask_unseen
+    # Windows of different sizes in one batch (padded): a training step on it.
+    padded = next(b for b in map(tr._batch, range(40)) if not b.frame_mask.all())
+    stats = tr.train_step(padded)
+    assert torch.isfinite(torch.tensor(stats["loss"]))
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in tr.model.encoder.parameters())
