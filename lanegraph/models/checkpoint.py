@@ -2,8 +2,13 @@
 
 ``NAME.safetensors`` holds the tensors (model, and optionally optimizer state flattened to tensors);
 ``NAME.json`` holds the format tag, the full config, metadata (step, metrics, …) and the SHA-256 of
-the safetensors file, so a truncated or tampered pair is refused. Both files are written atomically,
-the JSON last: a checkpoint exists only once both are complete.
+the safetensors file, so a truncated or tampered pair is refused.
+
+Writing a checkpoint over an existing one stays consistent wherever the writer is killed: the new
+weights go to a pending file ``NAME.<sha256[:16]>.safetensors`` first, then the JSON (the commit
+point) is replaced, then the pending file is renamed over ``NAME.safetensors``. Killed before the
+JSON, the old pair is intact; killed after it, the reader finds the new weights under the pending
+name the JSON's checksum gives. Every step is an atomic write or rename.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 
 import torch
@@ -44,10 +50,26 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: Tra
     for k, v in (extra_tensors or {}).items():
         tensors[f"extra/{k}"] = v.detach().cpu().contiguous()
     blob = save(tensors)
-    atomic_write_bytes(weights_path, blob)
     meta = {"format": FORMAT, "config": config_to_dict(config), "metadata": metadata or {},
             "weights": weights_path.name, "sha256": hashlib.sha256(blob).hexdigest()}
-    atomic_write_text(meta_path, json.dumps(meta, indent=1) + "\n")
+    return _write_pair(weights_path, meta_path, blob, meta)
+
+
+def _pending(weights_path: Path, sha256: str) -> Path:
+    """Where the weights with this checksum wait until they are renamed to ``weights_path``."""
+    return weights_path.with_name(f"{weights_path.stem}.{sha256[:16]}.safetensors")
+
+
+def _write_pair(weights_path: Path, meta_path: Path, blob: bytes, meta: dict) -> Path:
+    """The weights and their JSON, so that a kill at any moment leaves a readable checkpoint (module docstring)."""
+    pending = _pending(weights_path, meta["sha256"])
+    atomic_write_bytes(pending, blob)
+    atomic_write_text(meta_path, json.dumps(meta, indent=1) + "\n")  # the commit point
+    os.replace(pending, weights_path)
+    pattern = re.compile(re.escape(weights_path.stem) + r"\.[0-9a-f]{16}\.safetensors")
+    for stale in weights_path.parent.glob(f"{weights_path.stem}.*.safetensors"):  # left by an earlier kill
+        if pattern.fullmatch(stale.name):
+            stale.unlink(missing_ok=True)
     return meta_path
 
 
@@ -59,17 +81,28 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tens
     meta = read_json_file(meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(f"{meta_path}: not a lanegraph checkpoint (format {FORMAT!r} expected)")
-    try:
-        blob = weights_path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{weights_path}: checkpoint weights not found") from None
-    if hashlib.sha256(blob).hexdigest() != meta.get("sha256"):
+    want = meta.get("sha256")
+    blob = _read_weights(weights_path, want)
+    if blob is None and isinstance(want, str):  # a writer killed between the JSON and the rename (module docstring)
+        blob = _read_weights(_pending(weights_path, want), want)
+    if blob is None:
+        if not weights_path.exists():
+            raise InputError(f"{weights_path}: checkpoint weights not found")
         raise InputError(f"{weights_path}: checksum mismatch with {meta_path.name} (truncated or modified)")
     try:
         tensors = load(blob)
     except Exception as e:
         raise InputError(f"{weights_path}: unreadable safetensors ({e})") from None
     return meta, tensors
+
+
+def _read_weights(path: Path, sha256: object) -> bytes | None:
+    """The file's bytes if it exists and has this checksum, else None."""
+    try:
+        blob = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    return blob if hashlib.sha256(blob).hexdigest() == sha256 else None
 
 
 def export_model_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, metadata: dict | None = None) -> Path:
@@ -86,11 +119,9 @@ def _write_model_checkpoint(dst: str | os.PathLike, tensors: dict[str, torch.Ten
 
     weights_path, meta_path = _paths(dst)
     blob = save({k: v.contiguous() for k, v in tensors.items()})
-    atomic_write_bytes(weights_path, blob)
     out = {"format": FORMAT, "config": config, "metadata": metadata, "weights": weights_path.name,
            "sha256": hashlib.sha256(blob).hexdigest()}
-    atomic_write_text(meta_path, json.dumps(out, indent=1) + "\n")
-    return meta_path
+    return _write_pair(weights_path, meta_path, blob, out)
 
 
 def average_checkpoints(sources: list[str | os.PathLike], dst: str | os.PathLike, metadata: dict | None = None,

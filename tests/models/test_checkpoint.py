@@ -127,3 +127,41 @@ def test_averaging_two_checkpoints_gives_the_mean_of_their_weights(tmp_path):
         with pytest.raises(InputError, match=msg):
             average_checkpoints(sources, tmp_path / "bad.json", weights=w)
     assert not (tmp_path / "bad.json").exists() and not (tmp_path / "bad.safetensors").exists()
+
+
+@pytest.mark.parametrize("killed_at", ["weights", "json", "rename"])
+def test_overwriting_a_checkpoint_killed_at_any_step_leaves_a_readable_one(saved, monkeypatch, killed_at):
+    """The writer dies before the JSON (the old checkpoint stays whole), or after it but before the pending
+    weights are renamed (the new one is read from the pending file); the next save tidies up."""
+    import lanegraph.models.checkpoint as ckpt
+
+    tmp_path, model, cfg, path = saved
+    old_meta, _ = read_checkpoint(path)
+
+    class Killed(Exception):
+        pass
+
+    def die(*args, **kwargs):
+        raise Killed
+
+    if killed_at == "rename":  # the rename of the pending weights only (atomic writes rename too)
+        real = ckpt.os.replace
+
+        def die_on_pending(src, dst):
+            if Path(dst).name == "best.safetensors" and Path(src).name.startswith("best."):
+                raise Killed
+            real(src, dst)
+
+        monkeypatch.setattr(ckpt.os, "replace", die_on_pending)
+    else:
+        monkeypatch.setattr(ckpt, {"weights": "atomic_write_bytes", "json": "atomic_write_text"}[killed_at], die)
+    with pytest.raises(Killed):
+        save_checkpoint(tmp_path / "best", model, cfg, {"step": 8})
+    monkeypatch.undo()
+    meta, tensors = read_checkpoint(path)  # whole: its checksum verifies
+    assert meta["metadata"]["step"] == (8 if killed_at == "rename" else 7) and tensors
+    if killed_at != "rename":
+        assert meta == old_meta
+    save_checkpoint(tmp_path / "best", model, cfg, {"step": 9})
+    assert read_checkpoint(path)[0]["metadata"]["step"] == 9
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.json", "best.safetensors"]  # no pending file left
