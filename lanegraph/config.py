@@ -62,6 +62,7 @@ class DataConfig:
     random_frames: bool = False  # training: a sample keeps a random 1 … past+future+1 of its frames, the reference always
     eval_spacing_s: float = 2.0  # evaluation: fixed spacing
     scenes_at_once: int = 8  # training order: samples of this many scenes shuffled together
+    samples_per_scene: int | None = None  # training order: at most this many samples of a scene per epoch (None: all)
 
 
 @dataclass

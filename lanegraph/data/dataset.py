@@ -239,25 +239,44 @@ class SceneGroupedSampler(torch.utils.data.Sampler):
     Scenes are shuffled and taken ``scenes_at_once`` at a time; the samples of those scenes are
     shuffled together. One scene at a time gives the cheapest order but batches of near-identical
     frames; a handful keeps batches varied while only that many built scenes are held in memory.
+    ``samples_per_scene`` (None: all) takes only that many of each scene's samples per epoch, drawn
+    anew each epoch: a schedule of N samples then visits about N / samples_per_scene scenes instead
+    of N / (samples a scene has), at the cost of building a scene for fewer samples.
     """
 
-    def __init__(self, dataset: LaneGraphDataset, seed: int = 0, scenes_at_once: int = 1) -> None:
+    def __init__(self, dataset: LaneGraphDataset, seed: int = 0, scenes_at_once: int = 1,
+                 samples_per_scene: int | None = None) -> None:
         if scenes_at_once < 1:
             raise ValueError(f"scenes_at_once: expected >= 1, got {scenes_at_once}")
+        if samples_per_scene is not None and samples_per_scene < 1:
+            raise InputError(f"data.samples_per_scene: expected >= 1 (or null for all), got {samples_per_scene}")
         self.dataset, self.seed, self.epoch, self.scenes_at_once = dataset, seed, 0, scenes_at_once
+        self.samples_per_scene = samples_per_scene
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
-    def __len__(self) -> int:
-        return len(self.dataset)
-
-    def __iter__(self):
-        rng = np.random.default_rng([self.seed, self.epoch])
+    def _by_scene(self) -> dict[int, list[int]]:
         by_scene: dict[int, list[int]] = {}
         for item, (si, _) in enumerate(self.dataset.index):
             by_scene.setdefault(si, []).append(item)
+        return by_scene
+
+    def __len__(self) -> int:
+        if self.samples_per_scene is None:
+            return len(self.dataset)
+        return sum(min(len(v), self.samples_per_scene) for v in self._by_scene().values())
+
+    def __iter__(self):
+        rng = np.random.default_rng([self.seed, self.epoch])
+        by_scene = self._by_scene()
         scenes = rng.permutation(list(by_scene)).tolist()
+        k = self.samples_per_scene
         for start in range(0, len(scenes), self.scenes_at_once):
-            items = [item for si in scenes[start:start + self.scenes_at_once] for item in by_scene[si]]
+            group = scenes[start:start + self.scenes_at_once]
+            if k is None:
+                items = [item for si in group for item in by_scene[si]]
+            else:
+                items = [item for si in group for item in
+                         rng.choice(by_scene[si], size=min(k, len(by_scene[si])), replace=False).tolist()]
             yield from rng.permutation(items).tolist()

@@ -270,7 +270,7 @@ def bench_train(config: str | None = None, overrides: tuple[str, ...] = (), step
 
 def _scenes_visited(trainer, samples: int) -> int:
     """Distinct scenes among the first ``samples`` samples of a trainer's order (epochs in turn)."""
-    index, seen, n = trainer.train_set.index, set(), len(trainer.train_set)
+    index, seen, n = trainer.train_set.index, set(), trainer.epoch_length()
     for c in range(samples):
         epoch, pos = divmod(c, n)
         seen.add(index[trainer._order(epoch)[pos]][0])

@@ -132,18 +132,29 @@ class Trainer:
         self.step = 0
         self.best = -1.0
         self._orders: dict[int, list[int]] = {}
+        self._epoch_length: int | None = None
 
     # ----------------------------------------------------------------- data
+    def _sampler(self) -> SceneGroupedSampler:
+        d = self.cfg.data
+        return SceneGroupedSampler(self.train_set, self.cfg.seed, d.scenes_at_once, d.samples_per_scene)
+
     def _order(self, epoch: int) -> list[int]:
         if epoch not in self._orders:
-            sampler = SceneGroupedSampler(self.train_set, self.cfg.seed, self.cfg.data.scenes_at_once)
+            sampler = self._sampler()
             sampler.set_epoch(epoch)
             self._orders = {epoch: list(sampler)}
         return self._orders[epoch]
 
+    def epoch_length(self) -> int:
+        """Samples in one pass of the training order (all samples, or samples_per_scene of each scene)."""
+        if self._epoch_length is None:
+            self._epoch_length = len(self._sampler())
+        return self._epoch_length
+
     def _batch(self, step: int) -> Batch:
         """This process's share of the global batch of ``step`` (samples counted over all processes)."""
-        b, n = self.cfg.optim.batch_size, len(self.train_set)
+        b, n = self.cfg.optim.batch_size, self.epoch_length()  # an epoch is one pass of the order
         first = (step * self.world + self.rank) * b
         items = []
         for c in range(first, first + b):

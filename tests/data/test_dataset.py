@@ -4,6 +4,7 @@ import torch
 
 from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, open_sequences
 from lanegraph.data.synthetic_splits import LazySyntheticSequence, split_seeds
+from lanegraph.errors import InputError
 from lanegraph.geometry.bev_warp import cam_from_reference_ground
 from lanegraph.sim.dataset_writer import generate_dataset
 from lanegraph.sim.world import SynthConfig
@@ -171,3 +172,45 @@ def test_a_3_s_window_puts_the_2_s_test_spacing_inside_the_training_range():
     ds = LaneGraphDataset(_synthetic(1), sampling, seed=0)
     positions, _, missing = ds.frame_positions(6)  # t = 3 s of 6 s: every offset within ±3 s exists
     assert len(positions) == 3 and missing == 0 and all(abs(p - 36) <= 36 for p in positions)
+
+
+def _fake_dataset(per_scene: list[int]) -> LaneGraphDataset:
+    """A dataset of nothing but its index: scene s has per_scene[s] samples (what the sampler reads)."""
+    ds = LaneGraphDataset.__new__(LaneGraphDataset)
+    ds.index = [(s, k) for s, n in enumerate(per_scene) for k in range(n)]
+    return ds
+
+
+def test_samples_per_scene_caps_each_scene_and_visits_every_scene_each_epoch():
+    ds = _fake_dataset([41] * 30 + [3])
+    sampler = SceneGroupedSampler(ds, seed=1, scenes_at_once=4, samples_per_scene=5)
+    assert len(sampler) == 30 * 5 + 3
+    epochs = []
+    for epoch in range(2):
+        sampler.set_epoch(epoch)
+        order = list(sampler)
+        assert len(order) == len(sampler) and len(set(order)) == len(order)
+        per = {}
+        for item in order:
+            per.setdefault(ds.index[item][0], []).append(item)
+        assert len(per) == 31 and max(len(v) for v in per.values()) == 5 and len(per[30]) == 3
+        # Scenes come a group at a time: the first 20 samples come from at most 4 scenes.
+        assert len({ds.index[i][0] for i in order[:20]}) <= 4
+        epochs.append(order)
+    assert set(epochs[0]) != set(epochs[1])  # other samples of each scene in another epoch
+    again = SceneGroupedSampler(ds, seed=1, scenes_at_once=4, samples_per_scene=5)
+    again.set_epoch(1)
+    assert list(again) == epochs[1]  # reproducible from (seed, epoch)
+
+
+def test_without_a_cap_the_order_is_the_one_earlier_releases_trained_with():
+    ds = _fake_dataset([7, 5, 9])
+    capped = SceneGroupedSampler(ds, seed=3, scenes_at_once=2, samples_per_scene=None)
+    assert len(capped) == 21 and sorted(capped) == list(range(21))
+    rng = np.random.default_rng([3, 0])  # the original recipe: scenes permuted, then each group's samples
+    scenes = rng.permutation([0, 1, 2]).tolist()
+    by = {0: list(range(7)), 1: list(range(7, 12)), 2: list(range(12, 21))}
+    want = [i for g in (scenes[:2], scenes[2:]) for i in rng.permutation([j for s in g for j in by[s]]).tolist()]
+    assert list(capped) == want
+    with pytest.raises(InputError, match="samples_per_scene"):
+        SceneGroupedSampler(ds, samples_per_scene=0)

@@ -35,5 +35,8 @@ def test_scenes_visited_follows_the_scene_grouped_order():
             sampler.set_epoch(epoch)
             return list(sampler)
 
+        def epoch_length(self):
+            return len(self.train_set.index)
+
     t = FakeTrainer(per_scene=5, scenes_at_once=2)
     assert _scenes_visited(t, 10) == 2 and _scenes_visited(t, 20) == 4 and _scenes_visited(t, 1) == 1

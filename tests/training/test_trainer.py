@@ -242,3 +242,14 @@ def test_the_training_flags_reach_the_data_and_the_model(data, tmp_path):
     stats = tr.train_step(padded)
     assert torch.isfinite(torch.tensor(stats["loss"]))
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in tr.model.encoder.parameters())
+
+
+def test_samples_per_scene_shortens_the_epoch_the_trainer_walks(data, tmp_path):
+    """With data.samples_per_scene the trainer's epoch is the capped order: batches wrap into the next
+    epoch after that many samples, and each epoch draws its samples anew."""
+    trainer = Trainer(load_config(None, _overrides(data) + ["data.samples_per_scene=2", "optim.batch_size=1"]), tmp_path)
+    assert len(trainer.train_set) > 2 and trainer.epoch_length() == 2  # one training sequence, capped at 2
+    ids = [trainer._batch(step).sample_id[0] for step in range(6)]
+    epochs = [set(ids[k:k + 2]) for k in (0, 2, 4)]
+    assert all(len(e) == 2 for e in epochs)  # no sample twice within an epoch
+    assert len(set().union(*epochs)) > 2  # other samples in other epochs
