@@ -112,40 +112,22 @@ def _print_metrics(result: dict) -> None:
               f"{100 * m['C-F']:.2f} %, C-F (edges) {100 * m['C-F (edges)']:.2f} % (means over sequences)")
 
 
-def _eval_frames(checkpoint: str, past: int | None, future: int | None, spacing_s: float | None) -> tuple[int, int, float]:
-    """``eval``'s frames: each one not given on the command line from the checkpoint's config (as
-    ``predict`` does: ``data.past``, ``data.future``, ``data.eval_spacing_s``), read from its JSON alone."""
-    if None not in (past, future, spacing_s):
-        return past, future, spacing_s
-    from lanegraph.config import config_from_dict
-    from lanegraph.graph.files import read_json_file
-    from lanegraph.models.checkpoint import FORMAT, read_checkpoint
-
-    meta_path = Path(checkpoint).with_suffix(".json")
-    meta = read_json_file(meta_path) if meta_path.is_file() else None
-    if not (isinstance(meta, dict) and meta.get("format") == FORMAT and isinstance(meta.get("config"), dict)):
-        read_checkpoint(checkpoint)  # not a checkpoint (or a pickle, or missing): the loader's own one-line reason
-        raise InputError(f"{meta_path}: not a lanegraph checkpoint (no config)")
-    d = config_from_dict(meta["config"], f"{meta_path}: config").data
-    return (d.past if past is None else past, d.future if future is None else future,
-            d.eval_spacing_s if spacing_s is None else spacing_s)
-
-
 def _cmd_eval(args: argparse.Namespace) -> int:
     import json
 
     from lanegraph.graph.postmerge_settings import PostMergeThresholds
     from lanegraph.inference.evaluate import evaluate_checkpoint
 
-    past, future, spacing_s = _eval_frames(args.checkpoint, args.past, args.future, args.spacing)
     thresholds = PostMergeThresholds(prob=args.pm_prob, direction=args.pm_direction, distance_m=args.pm_distance)
-    result = evaluate_checkpoint(checkpoint=args.checkpoint, data=args.data, split=args.split, past=past, future=future,
-                                 spacing_s=spacing_s, limit=args.limit, predictions_out=args.predictions,
-                                 progress=not args.quiet, method=args.method, postmerge_thresholds=thresholds)
+    result = evaluate_checkpoint(checkpoint=args.checkpoint, data=args.data, split=args.split, past=args.past,
+                                 future=args.future, spacing_s=args.spacing, limit=args.limit,
+                                 predictions_out=args.predictions, progress=not args.quiet, method=args.method,
+                                 postmerge_thresholds=thresholds)
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"frames: past {past}, future {future}, {spacing_s} s apart")
+        f = result["frames"]
+        print(f"frames: past {f['past']}, future {f['future']}, {f['spacing_s']} s apart")
         _print_metrics(result)
     return 0
 

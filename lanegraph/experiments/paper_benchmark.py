@@ -220,13 +220,16 @@ def metric_value(e: dict, metric: str) -> float | None:
     if metric == SEQ_MEAN:
         if "sequence_mean" in e:
             return e["sequence_mean"]["M-F"]
-        if "per_sequence" in e:  # older records: from each sequence's own counters
-            from lanegraph.metrics.stsu import summarize_counters
-
-            own = [summarize_counters(c)["M-F"] for c in e["per_sequence"].values()]
-            return sum(own) / len(own) if own else None
-        return None
+        own = _sequence_m_f(e)  # older records: from each sequence's own counters
+        return sum(own.values()) / len(own) if own else None
     return e[metric]
+
+
+def _sequence_m_f(e: dict) -> dict[str, float]:
+    """Each sequence's own M-F, from an evaluation's per-sequence counters ({} without them)."""
+    from lanegraph.metrics.stsu import summarize_counters
+
+    return {s: summarize_counters(c)["M-F"] for s, c in e.get("per_sequence", {}).items()}
 
 
 def _bootstrap_input(e: dict, metric: str):
@@ -239,7 +242,7 @@ def _bootstrap_input(e: dict, metric: str):
     if "per_sequence" not in e:
         return None
     if metric == SEQ_MEAN:  # a mean over sequences is a ratio of sums too: (Σ M-F_s, Σ 1)
-        per = {s: [summarize_counters(c)["M-F"], 1.0] for s, c in e["per_sequence"].items()}
+        per = {s: [m_f, 1.0] for s, m_f in _sequence_m_f(e).items()}
         return per, lambda c: {"M-F": c[0] / c[1]}, "M-F"
     return e["per_sequence"], summarize_counters, metric
 

@@ -15,19 +15,23 @@ from lanegraph.models.checkpoint import load_model
 
 
 @torch.no_grad()
-def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", past: int = 1, future: int = 1,
-                        spacing_s: float = 2.0, limit: int | None = None, predictions_out: str | Path | None = None,
+def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", past: int | None = None,
+                        future: int | None = None, spacing_s: float | None = None, limit: int | None = None, predictions_out: str | Path | None = None,
                         progress: bool = True, method: str = "model",
                         postmerge_thresholds: PostMergeThresholds = PostMergeThresholds()) -> dict:
     """Predict every labelled frame of ``data`` (a §4.2 folder or ``synthetic:<split>``) and score it.
 
-    Frames are taken ``spacing_s`` apart (``past`` before, ``future`` after the reference); requested
-    frames outside a sequence are left out. ``method`` "model" gives them all to the model;
+    Frames are taken ``spacing_s`` apart (``past`` before, ``future`` after the reference; each one not
+    given from the checkpoint's config, as ``lanegraph predict`` does); requested frames outside a
+    sequence are left out. ``method`` "model" gives them all to the model;
     "postmerge" predicts each frame alone and merges the graphs (the paper's PostMerge baseline, for
     single-frame models). Predictions (every query, every pair) go to ``predictions_out`` as JSON
     Lines when given.
     """
-    model, _, _ = load_model(checkpoint)
+    model, config, _ = load_model(checkpoint)
+    d = config.data
+    past, future = d.past if past is None else past, d.future if future is None else future
+    spacing_s = d.eval_spacing_s if spacing_s is None else spacing_s
     seqs = cached_sequences(open_sequences(data, split, limit))  # each frame read or rendered once
     result, preds = evaluate_model(model, seqs, past, future, spacing_s, method, postmerge_thresholds, progress)
     if predictions_out is not None:
