@@ -1,7 +1,5 @@
 # STETR (three frames as one token sequence with temporal embeddings) for `lanegraph bench paper`: the same backbone, transformer and
-# schedule as Ours in configs/synthetic.yaml, so that the comparison is about how frames are used.
-# The schedule here is the benchmark's: 2,000 steps, validated every 500 (bench paper also sets it for Ours, whose
-# configs/synthetic.yaml is the shipped model's first stage, through paper_benchmark.PAPER_OVERRIDES).
+# schedule as Ours in configs/paper-ours.yaml, so that the comparison is about how frames are used.
 model:
   kind: stetr
   backbone: mobilenet_v2
@@ -16,26 +14,30 @@ model:
   n_decoder: 3
   n_queries: 40
   dropout: 0.1
+  attention_dropout: 0.0    # the fused attention kernel (training speed; docs/training.md)
+  frozen_stem: true         # ImageNet stem kept as loaded (training speed; docs/training.md)
 data:
   train: synthetic:train
   val: synthetic:val
-  val_limit: 10
+  val_frames_per_sequence: 6  # all 50 val sequences, 6 keyframes each: every road kind and terrain
+  val_in_memory: true
   past: 1
   future: 1
-  window_s: 2.0
+  window_s: 3.0            # as Ours: the test's ±2 s inside the training offsets
   eval_spacing_s: 2.0
   scenes_at_once: 8
+  samples_per_scene: 20    # 12,000 samples visit 600 scenes
 optim:
   lr: 3.0e-4
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 2000
+  steps: 6000             # 12,000 samples at batch 2
   schedule: cosine
   warmup_steps: 200
   backbone_lr_scale: 0.5
   aux_loss: true
 seed: 0
-val_every: 500
+val_every: 1500
 checkpoint_every: 200
 log_every: 20

@@ -44,6 +44,8 @@ class ModelConfig:
     n_decoder: int = 4
     n_queries: int = 100
     dropout: float = 0.1  # transformer
+    attention_dropout: float | None = None  # transformer's attention weights (None: dropout); 0 runs the fused kernel
+    frozen_stem: bool = False  # the backbone's stride-8 stem kept as loaded, never trained (cheaper steps)
     neck_dropout: float = 0.5  # after the ASPP projection (DeepLab's)
     norm: str = "batch"  # neck, BEV and heads: batch | group (see lanegraph.models.normalization)
     backbone_norm: str = "batch"  # batch | group | frozen (keeps a pretrained backbone's statistics)
@@ -56,6 +58,8 @@ class DataConfig:
     val: str = "synthetic:val"
     train_limit: int | None = None  # use only the first N sequences
     val_limit: int | None = None
+    val_frames_per_sequence: int | None = None  # validation: this many labelled frames of each sequence, evenly spaced (None: all)
+    val_in_memory: bool = False  # validation frames and labels read (or rendered) once and kept in memory for every validation
     past: int = 1
     future: int = 1
     window_s: float = 2.0  # training: offsets uniform in [0.25 s, window] before/after; keep the test spacing inside the range (2 s: 3.0)

@@ -101,20 +101,29 @@ class CachedFrames:
 
     def __init__(self, seq, store: _FrameStore) -> None:
         self.seq, self.name, self._store = seq, seq.name, store
+        self._frames, self._camera, self._labels = None, None, {}
 
+    # Camera, frame list and labels are small and kept for good: reading them again would rebuild a
+    # synthetic scene (or re-read a label file) that the images no longer need.
     @property
     def camera(self):
-        return self.seq.camera
+        if self._camera is None:
+            self._camera = self.seq.camera
+        return self._camera
 
     @property
     def frames(self):
-        return self.seq.frames
+        if self._frames is None:
+            self._frames = self.seq.frames
+        return self._frames
 
     def image(self, position: int) -> np.ndarray:
         return self._store.get((id(self), position), lambda: self.seq.image(position))
 
     def label(self, position: int):
-        return self.seq.label(position)
+        if position not in self._labels:
+            self._labels[position] = self.seq.label(position)
+        return self._labels[position]
 
     def labelled_positions(self) -> list[int]:
         return _labelled_positions(self.seq)
@@ -137,6 +146,15 @@ def _labelled_positions(seq) -> list[int]:
     return [p for p, f in enumerate(seq.frames) if f.keyframe and seq.label(p) is not None]
 
 
+def evenly_spaced(items: list, k: int) -> list:
+    """``k`` of ``items`` spread evenly from the first to the last (all of them when there are ≤ k)."""
+    if len(items) <= k:
+        return list(items)
+    if k == 1:
+        return [items[len(items) // 2]]
+    return [items[round(i * (len(items) - 1) / (k - 1))] for i in range(k)]
+
+
 class LaneGraphDataset(torch.utils.data.Dataset):
     """Samples (:class:`~lanegraph.data.batch.Sample`) of every labelled frame of ``sequences``.
 
@@ -149,18 +167,24 @@ class LaneGraphDataset(torch.utils.data.Dataset):
         positions: reference frames per sequence (positions in its frame list) instead of its labelled
             frames — for prediction, where frames need no label (their samples then carry an empty
             ground truth and ``labelled`` False).
+        frames_per_sequence: keep only this many labelled frames of each sequence, evenly spaced over
+            it (first and last included): a validation set over many sequences at a bounded cost.
     """
 
     def __init__(self, sequences: Seq[Sequence], sampling: FrameSampling = FrameSampling(), grid: BEVGrid = TARGET_GRID,
-                 seed: int = 0, positions: Seq[Seq[int]] | None = None) -> None:
+                 seed: int = 0, positions: Seq[Seq[int]] | None = None, frames_per_sequence: int | None = None) -> None:
         self.sequences = list(sequences)
         self.sampling = sampling
         self.grid = grid
         self.seed = seed
         self.epoch = 0
         self.require_labels = positions is None
+        if frames_per_sequence is not None and frames_per_sequence < 1:
+            raise InputError(f"frames_per_sequence: expected >= 1 (or none for all), got {frames_per_sequence}")
         if positions is None:
             positions = [_labelled_positions(seq) for seq in self.sequences]
+            if frames_per_sequence is not None:
+                positions = [evenly_spaced(ps, frames_per_sequence) for ps in positions]
         elif len(positions) != len(self.sequences):
             raise ValueError("positions: expected one list per sequence")
         self.index = [(si, int(pos)) for si, ps in enumerate(positions) for pos in ps]

@@ -1,20 +1,22 @@
 """``lanegraph bench paper``: the paper's comparison, reproduced on the synthetic benchmark with one command.
 
-Model by model — STSU, Ours, STETR — it trains, evaluates and times; then it writes the document.
-Every stage is resumable: a finished one is read back from the record (``results/paper``, committed, so
-a fresh clone goes on where the last run stopped), an interrupted training resumes exactly from its
-run folder (``runs/paper``) or, where that is gone, from the copy the record keeps of it at every
-checkpoint (``results/paper/in-progress``: a run longer than one sitting goes on in a fresh clone).
+Run by run (:data:`RUNS`) it trains, evaluates and times; then it writes the document. Every stage is
+resumable: a finished one is read back from the record (``results/paper``, committed, so a fresh clone
+goes on where the last run stopped), an interrupted training resumes exactly from its run folder
+(``runs/paper``) or, where that is gone, from the copy the record keeps of it at every checkpoint
+(``results/paper/in-progress``: a run longer than one sitting goes on in a fresh clone).
 
-1. train from scratch with fixed seeds: STSU (one frame), Ours (three frames within ±2 s; the same
-   checkpoint serves one frame), STETR (three frames) — ``configs/paper-stsu.yaml``,
-   ``configs/synthetic.yaml`` and ``configs/paper-stetr.yaml``, each for :data:`PAPER_OVERRIDES`' 2,000
-   steps; the checkpoint with the best validation M-F goes into the record (weights only) with the
-   training log and time (a record or run folder of another schedule is refused, not mixed in);
-2. evaluate on ``synthetic:test`` (the first ``eval_limit`` sequences) at 2 s spacing: STSU(1),
-   PostMerge(3) on STSU's single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2}
-   frames (the one-checkpoint ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and
-   Ours(3) are two of its cells), STETR(3);
+1. train from scratch: STSU (one frame) and Ours (1 to 3 frames within ±3 s; one checkpoint serves
+   every window) with seeds 0 and 1, STETR (three frames) with seed 0 — ``configs/paper-stsu.yaml``,
+   ``configs/paper-ours.yaml`` and ``configs/paper-stetr.yaml``, 12,000 samples from 600 training scenes,
+   validated on all 50 val sequences — and the four rows of Ours' training ablation on a smaller budget
+   (:data:`ABLATION_ROWS`). The checkpoint with the best validation M-F goes into the record (weights
+   only, half precision) with the training log and time; a record or run folder trained with another
+   config is refused, not mixed in;
+2. evaluate on ``synthetic:test`` (all 50 sequences) at 2 s spacing: STSU(1), PostMerge(3) on STSU's
+   single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint
+   ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and Ours(3) are two of its
+   cells), STETR(3); the seed-1 and ablation runs' evaluations carry their run's suffix (``STSU(1) seed 1``);
 3. time each model (ms per output for T = 1, 3, 5; streaming for Ours);
 4. write ``docs/results.md`` (the table of docs/design.md §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
@@ -41,17 +43,48 @@ from lanegraph.data.dataset import cached_sequences
 from lanegraph.errors import InputError
 
 # Each model's training config, a file of the configs folder (the repository's configs/: --configs DIR).
-CONFIGS = {"stsu": "paper-stsu.yaml", "stetr": "paper-stetr.yaml", "ours": "synthetic.yaml"}
-# The order models are trained, evaluated and timed in, and each one's evaluations: (past, future, method);
-# "Ours(grid)" is the one-checkpoint ablation, past ∈ {0, 1, 2} × future ∈ {0, 1, 2} in one pass.
-MODELS = ("stsu", "ours", "stetr")
+CONFIGS = {"stsu": "paper-stsu.yaml", "stetr": "paper-stetr.yaml", "ours": "paper-ours.yaml"}
 # The record's folder of trainings in progress (see keep_progress): what a fresh clone resumes from.
 IN_PROGRESS = "in-progress"
-EVALUATIONS = {"stsu": {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")},
-               "ours": {"Ours(grid)": (2, 2, "model")},
-               "stetr": {"STETR(3)": (1, 1, "model")}}
 # The methods of the document's tables, in the paper's order.
 METHODS = ("STSU(1)", "PostMerge(3)", "STETR(3)", "Ours(1)", "Ours(3)")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training of the benchmark and what is measured on its checkpoint.
+
+    ``evaluations``: label → (past, future, method), or (P, F, "grid") for Ours' one-checkpoint ablation
+    over past ∈ 0…P × future ∈ 0…F in one pass (labels ``Ours(pP,fF)``). ``suffix`` is appended to every
+    label in the record (the seed-1 and ablation runs' evaluations stand beside the seed-0 ones).
+    """
+
+    name: str
+    model: str  # a key of CONFIGS
+    overrides: tuple[str, ...]
+    evaluations: dict
+    suffix: str = ""
+    timed: bool = False  # speed measured on this run's checkpoint
+    group: str = "main"  # main (the full budget) or ablation (a smaller one, the same for all four)
+
+
+# The ablation's training budget (6,000 samples) and its rows: Ours' three training changes added one at a
+# time on top of the base (each one config flag; configs/paper-ours.yaml has all three).
+ABLATION_SCHEDULE = ("optim.steps=3000", "val_every=1000")
+ABLATION_ROWS = (("base", ("data.random_frames=false", "model.mask_unseen=false", "data.window_s=2.0")),
+                 ("+ frame dropout", ("model.mask_unseen=false", "data.window_s=2.0")),
+                 ("+ masking", ("data.window_s=2.0",)),
+                 ("+ offsets", ()))
+_STSU_EVALS = {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")}
+# In the order they are trained: seed 0 of every model first (the paper's table), then seed 1, then the ablation.
+RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True),
+        Run("ours", "ours", (), {"Ours(grid)": (2, 2, "grid")}, timed=True),
+        Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True),
+        Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
+        Run("ours-seed1", "ours", ("seed=1",), {"Ours(grid)": (2, 2, "grid")}, suffix=" seed 1"),
+        *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "grid")},
+              suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)))
+SEED_SUFFIXES = ("", " seed 1")  # the main rows' two training seeds, as evaluation labels carry them
 # The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
 ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "grid"),
                ("corridor", lambda k: k["layout"] == "corridor"), ("roundabout", lambda k: k["layout"] == "roundabout"),
@@ -65,9 +98,6 @@ SMOKE_OVERRIDES = ["model.image_width=160", "model.image_height=96", "model.d_mo
                    "model.feature_channels=8", "model.bev_resolution_m=2.0", "model.bev_downsample=2",
                    "model.weights=none", "model.backbone=resnet18", "optim.steps=2", "optim.warmup_steps=0",
                    "data.train_limit=2", "data.val_limit=1", "val_every=1000", "checkpoint_every=1"]
-# The full run's schedule, the same for every model: 2,000 steps validated every 500. At the configs' 3,000
-# steps the stages measured on the project's 2-core CPU added up to 4.2-4.3 h, over the issue's 4-hour budget.
-PAPER_OVERRIDES = ["optim.steps=2000", "val_every=500"]
 
 
 # What follows this line in docs/results.md is prose written from the measurements (why a claim fails);
@@ -78,7 +108,7 @@ HAND_WRITTEN = "<!-- Written by hand below this line, from the measurements abov
 @dataclass(frozen=True)
 class PaperSettings:
     eval_split: str = "test"
-    eval_limit: int = 20
+    eval_limit: int = 50
     spacing_s: float = 2.0
     speed_repeats: int = 15
     smoke: bool = False
@@ -94,52 +124,61 @@ def paper_configs(configs_dir: str | Path = "configs") -> dict[str, Path]:
     return paths
 
 
-def _train(name: str, config: Path, out: Path, record: Path, settings: PaperSettings, progress: bool) -> dict:
-    """Train (or resume, or read back) one model; returns its checkpoint in the record and training time.
+def run_config(run: Run, configs: dict[str, Path], smoke: bool = False):
+    """The training config of ``run``: its model's file with the run's overrides (tiny ones on top with ``smoke``)."""
+    return load_config(configs[run.model], list(run.overrides) + (SMOKE_OVERRIDES if smoke else []))
+
+
+def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings: PaperSettings, progress: bool) -> dict:
+    """Train (or resume, or read back) one run; returns its checkpoint in the record and training time.
 
     Training runs in ``out/NAME`` (checkpoints with optimizer state, resumed exactly after an interruption);
     when it is done, the evaluated checkpoint (best validation M-F) goes into the record without its
-    optimizer state, with the training log, and ``out/NAME`` is no longer needed.
+    optimizer state, in half precision, with the training log, and ``out/NAME`` is no longer needed.
     """
+    from lanegraph.config import config_to_dict
     from lanegraph.models.checkpoint import export_model_checkpoint
     from lanegraph.training.trainer import Trainer
 
-    cfg = load_config(config, SMOKE_OVERRIDES if settings.smoke else PAPER_OVERRIDES)
+    name = run.name
+    cfg = run_config(run, configs, settings.smoke)
+    wanted = config_to_dict(cfg)
     trained_path = record / "training.json"
     trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
     if name in trained:
-        _same_schedule(trained[name]["steps"], cfg.optim.steps, trained_path, name,
-                       "move the record aside or give --record an empty folder")
+        _same_config(trained[name], wanted, trained_path, name, "move the record aside or give --record an empty folder")
         return trained[name] | {"checkpoint": str(record / trained[name]["checkpoint"])}
-    run, saved = out / name, record / IN_PROGRESS / name
-    done = run / "done.json"
+    run_dir, saved = out / name, record / IN_PROGRESS / name
+    done = run_dir / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
         result = json.loads(done.read_text())
-        _same_schedule(result["steps"], cfg.optim.steps, done, name, f"delete {run} or give another --out")
+        _same_config(result, wanted, done, name, f"delete {run_dir} or give another --out")
     else:
-        if restore_progress(saved, run):
+        if restore_progress(saved, run_dir):
             print(f"bench paper: {name}: resuming from the record's training in progress ({saved})", file=sys.stderr)
-        trainer = Trainer(cfg, run)
-        timing = run / "timing.json"
+        trainer = Trainer(cfg, run_dir)
+        timing = run_dir / "timing.json"
         resumed = trainer.resume()
-        spent = json.loads(timing.read_text())["train_s"] if resumed and timing.exists() else 0.0
+        spent = json.loads(timing.read_text()) if resumed and timing.exists() else {}
+        wall, cpu = spent.get("train_s", 0.0), spent.get("cpu_s", 0.0)
         print(f"bench paper: training {name} from step {trainer.step} of {cfg.optim.steps}", file=sys.stderr)
         chunk = max(cfg.checkpoint_every, 1)
         while trainer.step < cfg.optim.steps:  # in chunks, so the time spent survives an interruption
-            t0 = time.time()
+            t0, c0 = time.time(), time.process_time()
             trainer.run(progress=progress, stop_after=chunk)
-            spent += time.time() - t0
-            atomic_write_text(timing, json.dumps({"train_s": spent, "step": trainer.step}) + "\n")
+            wall, cpu = wall + time.time() - t0, cpu + time.process_time() - c0
+            atomic_write_text(timing, json.dumps({"train_s": wall, "cpu_s": cpu, "step": trainer.step}) + "\n")
             if trainer.step < cfg.optim.steps:
-                keep_progress(run, saved)
-        result = {"checkpoint": str(run / ("best.json" if (run / "best.json").exists() else "last.json")),
-                  "train_s": round(spent, 1), "steps": cfg.optim.steps}
+                keep_progress(run_dir, saved)
+        result = {"checkpoint": str(run_dir / ("best.json" if (run_dir / "best.json").exists() else "last.json")),
+                  "train_s": round(wall, 1), "cpu_s": round(cpu, 1), "steps": cfg.optim.steps, "config": wanted}
         atomic_write_text(done, json.dumps(result) + "\n")
     record.mkdir(parents=True, exist_ok=True)
-    export_model_checkpoint(result["checkpoint"], record / f"{name}.json")
-    atomic_write_text(record / f"{name}-log.jsonl", (run / "log.jsonl").read_text(encoding="utf-8"))
-    # The model's entry is written last: a record holds a model only once its files are all there.
-    trained[name] = {"checkpoint": f"{name}.json", "train_s": result["train_s"], "steps": result["steps"]}
+    export_model_checkpoint(result["checkpoint"], record / f"{name}.json", dtype="float16")
+    atomic_write_text(record / f"{name}-log.jsonl", (run_dir / "log.jsonl").read_text(encoding="utf-8"))
+    # The run's entry is written last: a record holds a run only once its files are all there.
+    trained[name] = {"checkpoint": f"{name}.json", "train_s": result["train_s"], "cpu_s": result.get("cpu_s"),
+                     "steps": result["steps"], "config": wanted}
     atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
     shutil.rmtree(saved, ignore_errors=True)
     if saved.parent.exists() and not any(saved.parent.iterdir()):
@@ -147,10 +186,21 @@ def _train(name: str, config: Path, out: Path, record: Path, settings: PaperSett
     return trained[name] | {"checkpoint": str(record / f"{name}.json")}
 
 
-def _same_schedule(steps: int, wanted: int, source: Path, name: str, remedy: str) -> None:
-    """Refuse a model trained on another schedule than this run's: its numbers would not be comparable."""
-    if int(steps) != wanted:
-        raise InputError(f"{source}: {name} was trained {steps} steps, this run trains {wanted}: {remedy}")
+def _same_config(entry: dict, wanted: dict, source: Path, name: str, remedy: str) -> None:
+    """Refuse a run trained with another config than this one's: its numbers would not be comparable."""
+    if "config" not in entry:  # written before configs were recorded: the schedule is all there is to compare
+        if int(entry["steps"]) != wanted["optim"]["steps"]:
+            raise InputError(f"{source}: {name} was trained {entry['steps']} steps, this run trains "
+                             f"{wanted['optim']['steps']}: {remedy}")
+        raise InputError(f"{source}: {name} was recorded without its config, so it cannot be checked against this "
+                         f"run's: {remedy}")
+    for section, values in wanted.items():
+        for key, value in (values.items() if isinstance(values, dict) else [(None, values)]):
+            had = entry["config"].get(section, {}) if key is not None else entry["config"].get(section)
+            had = had.get(key) if key is not None and isinstance(had, dict) else had
+            if had != value:
+                where = section if key is None else f"{section}.{key}"
+                raise InputError(f"{source}: {name} was trained with {where}={had!r}, this run uses {value!r}: {remedy}")
 
 
 def keep_progress(run: Path, saved: Path) -> None:
@@ -247,12 +297,12 @@ def _bootstrap_input(e: dict, metric: str):
     return e["per_sequence"], summarize_counters, metric
 
 
-def _evaluate_grid(checkpoint: str, seqs: list, spacing_s: float, progress: bool) -> dict:
+def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, progress: bool) -> dict:
     from lanegraph.experiments.frame_ablation import evaluate_frame_grid
     from lanegraph.models.checkpoint import load_model
 
     model, _, _ = load_model(checkpoint)
-    grid, _ = evaluate_frame_grid(model, seqs, 2, 2, spacing_s, progress, per_sequence=True)
+    grid, _ = evaluate_frame_grid(model, seqs, past, future, spacing_s, progress, per_sequence=True)
     return {w: _metrics(m) for w, m in grid.items()}
 
 
@@ -281,32 +331,38 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
     trained = {}
-    for name in MODELS:
-        trained[name] = _train(name, configs[name], out, record, settings, progress)
-        for key, (p, f, method) in EVALUATIONS[name].items():
+    for run in RUNS:
+        trained[run.name] = _train(run, configs, out, record, settings, progress)
+        checkpoint = trained[run.name]["checkpoint"]
+        for label, (p, f, method) in run.evaluations.items():
+            key = label + run.suffix
             if key in evals:
                 continue
             seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
             print(f"bench paper: evaluating {key}", file=sys.stderr)
             t0 = time.time()
-            if key == "Ours(grid)":  # the ablation in one pass: each frame's BEV map computed once for all nine windows
-                grid = _evaluate_grid(trained[name]["checkpoint"], seqs, settings.spacing_s, progress)
+            if method == "grid":  # the ablation in one pass: each frame's BEV map computed once for every window
+                grid = _evaluate_grid(checkpoint, seqs, p, f, settings.spacing_s, progress)
                 for (gp, gf), e in grid.items():
-                    evals[f"Ours(p{gp},f{gf})"] = e | {"eval_s_all_nine": round(time.time() - t0, 1)}
+                    evals[f"Ours(p{gp},f{gf}){run.suffix}"] = e | {"eval_s_grid": round(time.time() - t0, 1)}
                 evals[key] = {"eval_s": round(time.time() - t0, 1)}
             else:
-                evals[key] = _evaluate(trained[name]["checkpoint"], seqs, p, f, settings.spacing_s, method)
+                evals[key] = _evaluate(checkpoint, seqs, p, f, settings.spacing_s, method)
                 evals[key]["eval_s"] = round(time.time() - t0, 1)
             atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
-        if name not in speed:
-            speed[name] = _speed(trained[name]["checkpoint"], settings)
+        if run.timed and run.model not in speed:
+            speed[run.model] = _speed(checkpoint, settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
-    evals = {k: v for k, v in evals.items() if k != "Ours(grid)"}
-    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
+    seconds = stage_seconds(trained, evals, speed)
+    evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
+    for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
+        evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t["checkpoint"])
                              for name, t in trained.items()},
-              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": stage_seconds(trained, evals, speed),
+              "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
+                       for r in RUNS},
+              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds,
               "road_kinds": road_kinds(settings.eval_split, limit)}
     _ablation_plot(evals, plot)
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"))
@@ -352,8 +408,9 @@ def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
     """Time spent per stage, summed over every invocation (work lost to an interruption and redone is
     counted once): training (validation included), evaluation (rendering the test frames included), speed."""
     train = sum(t["train_s"] for t in trained.values())
-    grid = max((e.get("eval_s_all_nine", 0.0) for e in evals.values()), default=0.0)
-    evaluate = sum(e.get("eval_s", 0.0) for k, e in evals.items() if not k.startswith("Ours(p")) + grid
+    # A grid's cells share its one pass: its time is on the "Ours(grid)…" entry (older records: on each cell).
+    grids = {e["eval_s_all_nine"] for k, e in evals.items() if k.startswith("Ours(p") and "eval_s_all_nine" in e}
+    evaluate = sum(e.get("eval_s", 0.0) for k, e in evals.items() if not k.startswith("Ours(p")) + sum(grids)
     bench = sum(v["bench_s"] for v in speed.values())
     return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
             "total": round(train + evaluate + bench, 1)}
@@ -381,41 +438,73 @@ CLAIMS = [
 ]
 
 
+def seed_pairings(evals: dict, keys) -> list[tuple[str, dict[str, str]]]:
+    """The trained seeds a claim over ``keys`` is checked on: (label, {key: the evaluation used}) per seed
+    of :data:`SEED_SUFFIXES` that some key was evaluated with; a method trained with one seed only (STETR)
+    takes its seed-0 evaluation in every pairing."""
+    out = []
+    for k, suffix in enumerate(SEED_SUFFIXES):
+        if suffix and not any(key + suffix in evals for key in keys):
+            continue
+        out.append((f"seed {k}", {key: key + suffix if key + suffix in evals else key for key in keys}))
+    return out
+
+
 def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
-    """The paper's findings checked: per claim ``claim``, ``holds`` (None where an evaluation predates a
-    metric it needs), ``numbers`` (text, %) and ``comparisons`` — each a − b with its paired-bootstrap
+    """The paper's findings checked on every training seed: per claim ``claim``, ``holds`` (on every seed;
+    None where an evaluation predates a metric it needs), ``by_seed`` ({seed label: holds}), ``settled``
+    (every comparison's bootstrap interval on every seed clear of the margin on the side of the verdict),
+    ``numbers`` (text, %, per seed) and ``comparisons`` — each a − b on one seed with its paired-bootstrap
     interval over the test sequences (:func:`~lanegraph.metrics.bootstrap.paired_bootstrap`; None where an
     evaluation lacks per-sequence counters)."""
     from lanegraph.metrics.bootstrap import paired_bootstrap
 
-    def v(key, metric):
-        x = metric_value(evals[key], metric)
-        return "–" if x is None else f"{100 * x:.2f}"
-
     out = []
     for claim, comparisons in CLAIMS:
-        if claim.startswith("in the ablation"):
-            numbers = "M-F by past (rows) × future (columns): " + "; ".join(
-                " ".join(v(f"Ours(p{p},f{f})", "M-F") for f in range(3)) for p in range(3))
-        else:  # each comparison's two values, once per method: "a / b / c" for a chain, "a vs b" for a pair
-            keys = list(dict.fromkeys(k for a, b, *_ in comparisons for k in (a, b)))
-            metrics = list(dict.fromkeys(m for _, _, m, *_ in comparisons))
-            numbers = "; ".join((f"{m}: " if len(metrics) > 1 else "") + (" / " if len(keys) > 2 else " vs ").join(
-                v(k, m) for k in keys) for m in metrics)
-        holds, rows = True, []
-        for a, b, metric, margin, strict in comparisons:
-            va, vb = metric_value(evals[a], metric), metric_value(evals[b], metric)
-            if va is None or vb is None:
-                holds, d = None, None
-            else:
-                d = va - vb
-                if holds is not None:
-                    holds &= bool(d > margin if strict else d >= margin)
-            ia, ib = _bootstrap_input(evals[a], metric), _bootstrap_input(evals[b], metric)
-            boot = (paired_bootstrap(ia[0], ib[0], ia[2], margin, resamples, summarize=ia[1])
-                    if d is not None and ia is not None and ib is not None else None)
-            rows.append({"a": a, "b": b, "metric": metric, "margin": margin, "difference": d, "bootstrap": boot})
-        out.append({"claim": claim, "holds": holds, "numbers": numbers, "comparisons": rows})
+        keys = list(dict.fromkeys(k for a, b, *_ in comparisons for k in (a, b)))
+        pairings = seed_pairings(evals, keys)
+        by_seed, rows, texts = {}, [], []
+        for seed, use in pairings:
+            def v(key, metric):
+                x = metric_value(evals[use[key]], metric)
+                return "–" if x is None else f"{100 * x:.2f}"
+
+            if claim.startswith("in the ablation"):
+                numbers = "M-F by past (rows) × future (columns): " + "; ".join(
+                    " ".join(v(f"Ours(p{p},f{f})", "M-F") for f in range(3)) for p in range(3))
+            else:  # each comparison's two values, once per method: "a / b / c" for a chain, "a vs b" for a pair
+                metrics = list(dict.fromkeys(m for _, _, m, *_ in comparisons))
+                numbers = "; ".join((f"{m}: " if len(metrics) > 1 else "") + (" / " if len(keys) > 2 else " vs ").join(
+                    v(k, m) for k in keys) for m in metrics)
+            texts.append(f"{seed}: {numbers}" if len(pairings) > 1 else numbers)
+            holds = True
+            for i, (a, b, metric, margin, strict) in enumerate(comparisons):
+                ea, eb = evals[use[a]], evals[use[b]]
+                va, vb = metric_value(ea, metric), metric_value(eb, metric)
+                if va is None or vb is None:
+                    holds, d = None, None
+                else:
+                    d = va - vb
+                    if holds is not None:
+                        holds &= bool(d > margin if strict else d >= margin)
+                ia, ib = _bootstrap_input(ea, metric), _bootstrap_input(eb, metric)
+                boot = (paired_bootstrap(ia[0], ib[0], ia[2], margin, resamples, summarize=ia[1])
+                        if d is not None and ia is not None and ib is not None else None)
+                rows.append({"a": use[a], "b": use[b], "seed": seed, "index": i, "metric": metric, "margin": margin,
+                             "difference": d, "bootstrap": boot})
+            by_seed[seed] = holds
+        verdicts = list(by_seed.values())
+        holds = None if None in verdicts else all(verdicts)
+        settled = None
+        if holds is not None and all(r["bootstrap"] is not None for r in rows):
+            # Holding: every comparison's interval above its margin; failing: some comparison's below it on every seed.
+            if holds:
+                settled = all(r["bootstrap"]["low"] > r["margin"] for r in rows)
+            else:  # failing: one comparison's interval below its margin on every seed
+                settled = any(all(r["bootstrap"]["high"] < r["margin"] for r in rows if r["index"] == i)
+                              for i in range(len(comparisons)))
+        out.append({"claim": claim, "holds": holds, "by_seed": by_seed, "settled": settled,
+                    "numbers": "; ".join(texts) if len(texts) == 1 else " | ".join(texts), "comparisons": rows})
     return out
 
 
@@ -485,18 +574,20 @@ def _validation_summary(log: Path, checkpoint: str) -> dict:
     val = _training_log(log)[1]
     meta = json.loads(Path(checkpoint).read_text(encoding="utf-8")).get("metadata", {})
     last = {"step": list(val)[-1], **list(val.values())[-1]} if val else None
-    return {"last": last, "evaluated_step": meta.get("step"), "evaluated_val": meta.get("val")}
+    values = [v["M-F"] for v in val.values()]
+    change = values[-1] - values[-2] if len(values) >= 2 else None  # the plateau test: within 1 point
+    return {"last": last, "last_change": change, "evaluated_step": meta.get("step"), "evaluated_val": meta.get("val")}
 
 
 def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
-    """Each model's training loss (running mean of 20 logged steps) and its validation M-F and C-F, from
-    the training logs in the record (``NAME-log.jsonl``)."""
+    """Each run's training loss (running mean of 20 logged steps) and its validation M-F, from the training
+    logs in the record (``NAME-log.jsonl``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 3.6), dpi=110)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2), dpi=110)
     for k, name in enumerate(names):
         loss, val = _training_log(record / f"{name}-log.jsonl")
         color = f"C{k}"
@@ -506,14 +597,14 @@ def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
             left.plot(steps[w - 1:], np.convolve(values, np.ones(w) / w, mode="valid"), color=color, label=name)
         if val:
             steps = list(val)
-            right.plot(steps, [100 * v["M-F"] for v in val.values()], "o-", color=color, label=f"{name} M-F")
-            right.plot(steps, [100 * v["C-F"] for v in val.values()], "s--", color=color, label=f"{name} C-F")
+            right.plot(steps, [100 * v["M-F"] for v in val.values()], "o-" if "ablation" not in name else "^:",
+                       color=color, label=name)
     left.set_xlabel("step")
     left.set_ylabel("training loss (running mean)")
     left.set_title("training loss", fontsize=9)
     right.set_xlabel("step")
-    right.set_ylabel("%")
-    right.set_title("validation (first sequences of synthetic:val)", fontsize=9)
+    right.set_ylabel("validation M-F (%)")
+    right.set_title("validation on synthetic:val", fontsize=9)
     for ax in (left, right):
         ax.grid(alpha=0.3)
         if ax.has_data():
@@ -550,11 +641,33 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         lines.append(f"| {key.split('(')[0]} | {frames} | {100 * e['M-F']:.2f} | {100 * e['Detect']:.2f} | "
                      f"{100 * e['C-F']:.2f} | {p[0]} | {p[1]} | {p[2]} | "
                      + " | ".join("–" if x is None else f"{100 * x:.2f}" for x in extra) + " |")
+    seed1 = [k for k in METHODS if k + SEED_SUFFIXES[1] in evals]
+    if seed1:
+        lines += ["", "The second training seed (STETR has one) and the spread between the seeds (seed 1 − seed 0, "
+                  "points):", "",
+                  "| Method, seed 1 | Frames | M-F | Detect | C-F | C-F (edges) | M-F, mean over sequences | spread M-F | "
+                  "spread C-F (edges) | spread M-F mean over sequences |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for key in seed1:
+            e, e0 = evals[key + SEED_SUFFIXES[1]], evals[key]
+            values = [e["M-F"], e["Detect"], e["C-F"], metric_value(e, EDGES), metric_value(e, SEQ_MEAN)]
+            spread = [metric_value(e, m) - metric_value(e0, m) for m in ("M-F", EDGES, SEQ_MEAN)]
+            lines.append(f"| {key.split('(')[0]} | {key[key.index('(') + 1:-1]} | "
+                         + " | ".join(f"{100 * x:.2f}" for x in values) + " | "
+                         + " | ".join(f"{100 * x:+.2f}" for x in spread) + " |")
     checks = paper_checks(evals)
-    lines += ["", "## The paper's findings, checked", "", "| claim | holds | numbers (%) |", "|---|---|---|"]
+    lines += ["", "## The paper's findings, checked", "",
+              "A claim holds when it holds on every training seed (STETR has one: its seed-0 model stands in both "
+              "pairings); it is settled when the paired bootstrap over the test sequences puts every comparison of "
+              "every seed clear of its margin (holding), or one comparison below it on every seed (failing).", "",
+              "| claim | holds | by seed | settled | numbers (%) |", "|---|---|---|---|---|"]
+
+    def yes_no(x):
+        return "not measured" if x is None else ("yes" if x else "**no**")
+
     for c in checks:
-        verdict = "not measured" if c["holds"] is None else ("yes" if c["holds"] else "**no**")
-        lines.append(f"| {c['claim']} | {verdict} | {c['numbers']} |")
+        seeds = ", ".join(f"{k}: {'–' if v is None else ('yes' if v else 'no')}" for k, v in c.get("by_seed", {}).items())
+        lines.append(f"| {c['claim']} | {yes_no(c['holds'])} | {seeds} | "
+                     f"{'–' if c.get('settled') is None else ('yes' if c['settled'] else 'no')} | {c['numbers']} |")
     rows = [r for c in checks for r in c["comparisons"] if r["bootstrap"] is not None]
     if rows:
         n = rows[0]["bootstrap"]["sequences"]
@@ -564,7 +677,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                   "interval that contains the margin means this test set does not settle the comparison.", "",
                   "| comparison | metric | margin | difference | 95 % interval | ahead by the margin | settled |",
                   "|---|---|---|---|---|---|---|"]
-        for r in rows:
+        for r in dict((json.dumps([r["a"], r["b"], r["metric"], r["margin"]]), r) for r in rows).values():
             b = r["bootstrap"]
             lo, hi, m = 100 * b["low"], 100 * b["high"], 100 * r["margin"]
             settled = "yes, holds" if lo > m else ("yes, fails" if hi < m else "no")
@@ -594,12 +707,31 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                     f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS) + " |")
             lines.append("")
         lines.pop()
+    ablation = [(label, f" [{label}]") for label, _ in ABLATION_ROWS if f"Ours(3) [{label}]" in evals]
+    if ablation:
+        steps = {t["steps"] for n, t in trained.items() if n.startswith("ours-ablation")}
+        lines += ["", "## Training Ours as the paper does: one change at a time", "",
+                  f"Four trainings of Ours on one smaller budget ({', '.join(str(2 * x) for x in sorted(steps))} "
+                  "samples, seed 0; `paper_benchmark.ABLATION_ROWS`): the base trains on fixed windows of three frames "
+                  "within ±2 s; `+ frame dropout` keeps a random 1 to 3 of them (`data.random_frames`); `+ masking` keeps "
+                  "BEV tokens no frame saw out of attention (`model.mask_unseen`); `+ offsets` draws them within ±3 s, "
+                  "so that the test's 2 s lies inside the range (`data.window_s: 3.0`). The last row is "
+                  "`configs/paper-ours.yaml` at the smaller budget. In %:", "",
+                  "| training | Ours(1) M-F | Ours(3) M-F | Ours(1) C-F (edges) | Ours(3) C-F (edges) | "
+                  "Ours(3) M-F, mean over sequences |", "|---|---|---|---|---|---|"]
+        for label, sfx in ablation:
+            cells = [metric_value(evals[k + sfx], m) for k, m in (("Ours(1)", "M-F"), ("Ours(3)", "M-F"),
+                                                                  ("Ours(1)", EDGES), ("Ours(3)", EDGES),
+                                                                  ("Ours(3)", SEQ_MEAN))]
+            lines.append(f"| {label} | " + " | ".join("–" if x is None else f"{100 * x:.2f}" for x in cells) + " |")
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
               f"## Training (timed on {machine})", "", f"![training]({Path('img') / 'paper-training.png'})", "",
-              "Validation: the first sequences of `synthetic:val` every `val_every` steps; the checkpoint evaluated "
-              "above is each run's best by validation M-F (the trainer's rule, the same for every model).", "",
-              "| model | steps | time | validation at the last step: M-F / Detect / C-F (%) | checkpoint evaluated: "
-              "step, its validation M-F / Detect / C-F (%) |", "|---|---|---|---|---|"]
+              "Validation: every `val_every` steps on `synthetic:val` (its configs say which sequences and frames); "
+              "the checkpoint evaluated above is each run's best by validation M-F (the trainer's rule, the same for "
+              "every model). A run has reached its plateau when its last two validations are within 1 point of M-F.", "",
+              "| run | steps | samples | time | validation at the last step: M-F / Detect / C-F (%) | last two "
+              "validations' M-F: change (points) | plateau | checkpoint evaluated: step, its validation M-F / Detect / "
+              "C-F (%) |", "|---|---|---|---|---|---|---|---|"]
 
     def mdc(v):
         return f"{100 * v['M-F']:.1f} / {100 * v['Detect']:.1f} / {100 * v['C-F']:.1f}" if v else "–"
@@ -608,12 +740,16 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         v = result.get("validation", {}).get(name, {})
         last = f"{mdc(v['last'])} (step {v['last']['step']})" if v.get("last") else "–"
         best = f"step {v['evaluated_step']}: {mdc(v.get('evaluated_val'))}" if v.get("evaluated_step") else "–"
-        lines.append(f"| {name} | {t['steps']} | {t['train_s'] / 60:.1f} min | {last} | {best} |")
+        change = v.get("last_change")
+        samples = t["steps"] * t.get("config", {}).get("optim", {}).get("batch_size", 0) or "–"
+        lines.append(f"| {name} | {t['steps']} | {samples} | {t['train_s'] / 60:.1f} min | {last} | "
+                     f"{'–' if change is None else f'{100 * change:+.2f}'} | "
+                     f"{'–' if change is None else ('yes' if abs(change) <= 0.01 else '**no**')} | {best} |")
     sec = result["seconds"]
     lines += ["", f"The whole run: {sec['total'] / 3600:.2f} h — training {sec['train'] / 60:.1f} min (validation "
               f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
               f"{sec['speed'] / 60:.1f} min; summed over its invocations, work redone after an interruption counted once "
-              f"({'within' if sec['total'] <= 4 * 3600 else '**over**'} the 4-hour budget)."]
+              f"({'within' if sec['total'] <= 12 * 3600 else '**over**'} the 12-hour budget)."]
     lines += ["", f"## Speed (ms per output, frames of 800×448, timed on {machine})", "",
               f"Medians of {1 if s['smoke'] else s['speed_repeats']} outputs after a warm-up (`lanegraph.experiments.speed.bench_model`). "
               "`recompute` runs the model on all T frames for every output (the paper's way); `streaming` caches each "

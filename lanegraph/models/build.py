@@ -19,9 +19,16 @@ def build_model(cfg: ModelConfig) -> nn.Module:
         raise InputError(f"model.norm: expected batch or group, got {cfg.norm!r}")
     if cfg.backbone_norm not in ("batch", "group", "frozen"):
         raise InputError(f"model.backbone_norm: expected batch, group or frozen, got {cfg.backbone_norm!r}")
+    if cfg.attention_dropout is not None and not 0.0 <= cfg.attention_dropout < 1.0:
+        raise InputError(f"model.attention_dropout: expected 0 <= p < 1 (or null: dropout), got {cfg.attention_dropout}")
     model = _build_model(cfg)
     replace_batchnorm(model.encoder.backbone, cfg.backbone_norm)
-    return replace_batchnorm(model, cfg.norm, skip=(model.encoder.backbone,))
+    model = replace_batchnorm(model, cfg.norm, skip=(model.encoder.backbone,))
+    if cfg.attention_dropout is not None:
+        model.transformer.set_attention_dropout(cfg.attention_dropout)
+    if cfg.frozen_stem:
+        model.encoder.backbone.freeze_stem()
+    return model
 
 
 def _build_model(cfg: ModelConfig) -> nn.Module:

@@ -105,12 +105,31 @@ def _read_weights(path: Path, sha256: object) -> bytes | None:
     return blob if hashlib.sha256(blob).hexdigest() == sha256 else None
 
 
-def export_model_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, metadata: dict | None = None) -> Path:
+def export_model_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, metadata: dict | None = None,
+                            dtype: str | None = None) -> Path:
     """A training checkpoint without its optimizer state (what a release ships): the model's weights,
-    the config and the metadata (updated with ``metadata``), written atomically to ``dst``."""
+    the config and the metadata (updated with ``metadata``), written atomically to ``dst``.
+
+    ``dtype="float16"`` stores the floating-point weights in half precision (half the file; a model
+    loads them into its float32 parameters), except a tensor whose values do not fit float16's range,
+    which stays as it is; the metadata says ``weights_dtype``."""
     meta, tensors = read_checkpoint(src)
     model = {k: v for k, v in tensors.items() if k.startswith("model/")}
-    return _write_model_checkpoint(dst, model, meta["config"], {**meta.get("metadata", {}), **(metadata or {})})
+    extra = dict(metadata or {})
+    if dtype is not None:
+        if dtype != "float16":
+            raise ValueError(f"dtype: expected float16 or None, got {dtype!r}")
+        model = {k: _to_half(v) for k, v in model.items()}
+        extra["weights_dtype"] = dtype
+    return _write_model_checkpoint(dst, model, meta["config"], {**meta.get("metadata", {}), **extra})
+
+
+def _to_half(t: torch.Tensor) -> torch.Tensor:
+    """A float32 tensor in float16 where every value fits (finite and within its range); others as they are."""
+    if t.dtype != torch.float32:
+        return t
+    half = t.half()
+    return half if bool(torch.isfinite(half).all()) or not bool(torch.isfinite(t).all()) else t
 
 
 def _write_model_checkpoint(dst: str | os.PathLike, tensors: dict[str, torch.Tensor], config: dict, metadata: dict) -> Path:

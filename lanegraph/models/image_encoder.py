@@ -84,9 +84,29 @@ class Backbone(nn.Module):
             self.stem = feats[:7]  # stride 8, 32 channels
             self.deep = feats[7:18]  # stride 16 (dilated tail), 320 channels
             self.channels_low, self.channels_high = 32, 320
+        self.stem_frozen = False
+
+    def freeze_stem(self) -> None:
+        """Keep the stride-8 stem as loaded (ImageNet weights and normalisation statistics): it is never
+        trained, runs in eval mode and without autograd — no backward through the highest-resolution
+        layers, the most expensive part of a training step on a CPU."""
+        self.stem_frozen = True
+        for p in self.stem.parameters():
+            p.requires_grad_(False)
+        self.stem.eval()
+
+    def train(self, mode: bool = True) -> "Backbone":
+        super().train(mode)
+        if self.stem_frozen:
+            self.stem.eval()
+        return self
 
     def forward(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
-        low = self.stem(images)  # (N, C_low, H/8, W/8)
+        if self.stem_frozen:
+            with torch.no_grad():
+                low = self.stem(images)  # (N, C_low, H/8, W/8)
+        else:
+            low = self.stem(images)
         return {"low": low, "high": self.deep(low)}  # high: (N, C_high, H/16, W/16)
 
 

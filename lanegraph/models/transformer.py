@@ -29,6 +29,20 @@ class LaneTransformer(nn.Module):
         self.query_embed = nn.Embedding(n_queries, d_model)
         self.d_model, self.n_queries = d_model, n_queries
 
+    def set_attention_dropout(self, p: float) -> None:
+        """Dropout on the attention weights only (the residual and feed-forward dropout stay as built).
+
+        With p = 0 the attention runs PyTorch's fused scaled-dot-product kernel instead of forming and
+        dropping the (S × S) weights: on a CPU, the weights' random mask costs more than the whole
+        attention (docs/training.md, the training speed).
+        """
+        if not 0.0 <= p < 1.0:
+            raise ValueError(f"attention dropout: expected 0 <= p < 1, got {p}")
+        for layer in list(self.encoder_layers) + list(self.decoder_layers):
+            for attention in (getattr(layer, "self_attn", None), getattr(layer, "multihead_attn", None)):
+                if attention is not None:
+                    attention.dropout = p  # nn.MultiheadAttention reads this float at every call
+
     def forward(self, tokens: torch.Tensor, pos: torch.Tensor, key_padding_mask: torch.Tensor | None = None) -> torch.Tensor:
         b = tokens.shape[0]
         memory = tokens

@@ -27,7 +27,13 @@ import torch
 
 from lanegraph.config import TrainConfig, config_from_dict, config_to_dict
 from lanegraph.data.batch import Batch, collate_samples
-from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler, open_sequences
+from lanegraph.data.dataset import (
+    FrameSampling,
+    LaneGraphDataset,
+    SceneGroupedSampler,
+    cached_sequences,
+    open_sequences,
+)
 from lanegraph.errors import InputError
 from lanegraph.inference.predict import predict_dataset
 from lanegraph.metrics.stsu import STSUMetrics
@@ -101,8 +107,12 @@ class Trainer:
         self.train_set = LaneGraphDataset(open_sequences(d.train, "train", d.train_limit),
                                           FrameSampling(d.past, d.future, window_s=d.window_s,
                                                         random_frames=d.random_frames), seed=cfg.seed)
-        self.val_set = LaneGraphDataset(open_sequences(d.val, "val", d.val_limit),
-                                        FrameSampling(d.past, d.future, spacing_s=d.eval_spacing_s), seed=cfg.seed)
+        val_sequences = open_sequences(d.val, "val", d.val_limit)
+        if d.val_in_memory:
+            val_sequences = cached_sequences(val_sequences, max_frames=None)
+        self.val_set = LaneGraphDataset(val_sequences,
+                                        FrameSampling(d.past, d.future, spacing_s=d.eval_spacing_s), seed=cfg.seed,
+                                        frames_per_sequence=d.val_frames_per_sequence)
         if not len(self.train_set):
             raise InputError(f"data.train: {d.train} has no labelled frames")
         self.model = build_model(cfg.model).to(self.device)
@@ -121,9 +131,10 @@ class Trainer:
         o = cfg.optim
         if o.schedule not in ("constant", "cosine"):
             raise InputError(f"optim.schedule: expected constant or cosine, got {o.schedule!r}")
-        backbone = [p for n, p in self.model.named_parameters() if n.startswith("encoder.backbone.")]
+        trained = [(n, p) for n, p in self.model.named_parameters() if p.requires_grad]  # not a frozen stem
+        backbone = [p for n, p in trained if n.startswith("encoder.backbone.")]
         ids = {id(p) for p in backbone}
-        rest = [p for p in self.model.parameters() if id(p) not in ids]
+        rest = [p for _, p in trained if id(p) not in ids]
         groups = [{"params": rest, "lr_scale": 1.0}] + ([{"params": backbone, "lr_scale": o.backbone_lr_scale}] if backbone else [])
         self.opt = torch.optim.AdamW(groups, lr=o.lr, weight_decay=o.weight_decay)
         self.amp_dtype = mixed_precision_dtype(self.device) if o.amp and not cfg.deterministic else None

@@ -115,6 +115,42 @@ def test_cached_sequences_read_each_frame_once_and_stay_bounded():
     assert len(small._store.images) == 4  # bounded
 
 
+def test_cached_sequences_keep_frame_lists_and_labels_once_read():
+    """What a cached sequence read once (camera, frame list, labels) is not asked of the sequence again: for a
+    synthetic one each would rebuild the scene once the scene cache has moved on."""
+    from lanegraph.data.dataset import cached_sequences
+
+    seq = LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))
+    calls = []
+    original = seq.label
+
+    def counting(position):
+        calls.append(position)
+        return original(position)
+
+    seq.label = counting
+    (cached,) = cached_sequences([seq], max_frames=None)
+    first = [cached.label(p) for p in cached.labelled_positions()]
+    again = [cached.label(p) for p in cached.labelled_positions()]
+    assert calls == cached.labelled_positions() and all(a is b for a, b in zip(first, again))
+    assert cached.frames is cached.frames and cached.camera is cached.camera
+
+
+def test_frames_per_sequence_keeps_evenly_spaced_labelled_frames_of_every_sequence():
+    from lanegraph.data.dataset import evenly_spaced
+
+    assert evenly_spaced(list(range(41)), 6) == [0, 8, 16, 24, 32, 40]
+    assert evenly_spaced([3, 5], 6) == [3, 5] and evenly_spaced([1, 2, 3], 1) == [2]
+    seqs = [LazySyntheticSequence(s, SynthConfig(width=160, height=96, duration_s=4.0)) for s in (23, 24)]
+    full = LaneGraphDataset(seqs, FrameSampling(0, 0))
+    ds = LaneGraphDataset(seqs, FrameSampling(0, 0), frames_per_sequence=3)
+    labelled = seqs[0].labelled_positions()
+    assert ds.index == [(si, p) for si in (0, 1) for p in (labelled[0], labelled[len(labelled) // 2], labelled[-1])]
+    assert len(full) == 2 * len(labelled) > len(ds)
+    with pytest.raises(InputError, match="frames_per_sequence: expected >= 1"):
+        LaneGraphDataset(seqs, FrameSampling(0, 0), frames_per_sequence=0)
+
+
 def test_random_frames_keep_one_to_all_frames_with_the_reference_reproducibly():
     sampling = FrameSampling(past=1, future=1, window_s=2.0, random_frames=True)
     a = LaneGraphDataset(_synthetic(1), sampling, seed=3)

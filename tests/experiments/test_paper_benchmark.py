@@ -60,6 +60,14 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert every["Ours(3)"] == every["Ours(p1,f1)"] == out["evaluations"]["Ours(3)"]
     text = doc.read_text()
     _check_method_tables(text, out["evaluations"])
+    seed1 = _table(text, "| Method, seed 1 | Frames |")
+    assert [r[0] for r in seed1] == ["STSU", "PostMerge", "Ours", "Ours"]  # STETR is trained with one seed
+    for row, key in zip(seed1, ("STSU(1)", "PostMerge(3)", "Ours(1)", "Ours(3)")):
+        e, e0 = every[key + " seed 1"], every[key]
+        assert row[2] == f"{100 * e['M-F']:.2f}" and row[7] == f"{100 * (e['M-F'] - e0['M-F']):+.2f}", key
+    ablation = _table(text, "| training | Ours(1) M-F |")
+    assert [r[0] for r in ablation] == ["base", "+ frame dropout", "+ masking", "+ offsets"]
+    assert ablation[0][2] == f"{100 * every['Ours(3) [base]']['M-F']:.2f}"
     claims = {r[0]: r[1] for r in _table(text, "| claim | holds |")}
     assert claims == {c["claim"]: "yes" if c["holds"] else "**no**" for c in results_json_checks(every)}
     assert "**Smoke run:" in text  # the numbers are flagged as a pipeline check
@@ -73,16 +81,25 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000
     assert re.findall(r"!\[(\w+)\]\((\S+)\)", text) == [("ablation", "img/ablation.png"), ("training", "img/paper-training.png")]
     results = json.loads((record / "results.json").read_text())
-    assert len([k for k in results["evaluations"] if k.startswith("Ours(p")]) == 9
+    cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
+    assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9
+    assert len(cells) == 9 + 9 + 4 * 4  # seeds 0 and 1: past × future ≤ 2; each ablation row: ≤ 1
     assert not (record / "in-progress").exists()  # every training finished: no copy of one in progress is kept
     # The record holds each evaluated model without optimizer state, its log and its training time.
+    from lanegraph.experiments.paper_benchmark import RUNS
+
     trained = json.loads((record / "training.json").read_text())
-    assert set(trained) == {"stsu", "stetr", "ours"} and all(t["train_s"] > 0 for t in trained.values())
-    for name in trained:
-        meta = json.loads((record / f"{name}.json").read_text())
-        assert meta["config"]["model"]["kind"] == name and (record / f"{name}-log.jsonl").stat().st_size > 0
-        with safe_open(record / f"{name}.safetensors", "pt") as f:
+    assert list(trained) == [r.name for r in RUNS] and all(t["train_s"] > 0 for t in trained.values())
+    for run in RUNS:
+        meta = json.loads((record / f"{run.name}.json").read_text())
+        assert meta["config"]["model"]["kind"] == run.model and (record / f"{run.name}-log.jsonl").stat().st_size > 0
+        assert meta["metadata"]["weights_dtype"] == "float16"
+        with safe_open(record / f"{run.name}.safetensors", "pt") as f:
             assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
+    assert trained["stsu-seed1"]["config"]["seed"] == 1 and trained["stsu"]["config"]["seed"] == 0
+    for run in RUNS[3:]:  # the second seed and the ablation rows: their own evaluations beside seed 0's
+        assert all(f"{label}{run.suffix}" in every for label in ("Ours(1)", "Ours(3)") if run.model == "ours")
+    assert every["STSU(1) seed 1"] != every["STSU(1)"]
     # A fresh clone has the record but no run folder: every stage is read back, the same document rewritten.
     shutil.rmtree(tmp_path / "run")
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -163,9 +180,10 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
     assert "Smoke run" not in text
     full = paper_checks(evals)  # as the document computes them (2,000 resamples, fixed seed)
     findings = _table(text, "| claim | holds |")
-    assert findings == [[c["claim"], "yes" if c["holds"] else "**no**", c["numbers"]] for c in full]
+    assert findings == [[c["claim"], "yes" if c["holds"] else "**no**", f"seed 0: {'yes' if c['holds'] else 'no'}",
+                         "yes" if c["settled"] else "no", c["numbers"]] for c in full]
     assert findings[3][:2] == ["STETR(3) > STSU(1) in C-F", "**no**"] and findings[0][1] == "yes"
-    assert findings[0][2] == " / ".join(f"{100 * evals[k]['M-F']:.2f}" for k in ("Ours(3)", "Ours(1)", "STSU(1)"))
+    assert findings[0][4] == " / ".join(f"{100 * evals[k]['M-F']:.2f}" for k in ("Ours(3)", "Ours(1)", "STSU(1)"))
     # One row per comparison: the difference, its interval and whether it is settled, in points.
     rows = _table(text, "| comparison | metric | margin |")
     comparisons = [r for c in full for r in c["comparisons"]]
@@ -186,6 +204,28 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
     assert hand_written_part(text) == "" and HAND_WRITTEN not in text
     prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
     assert hand_written_part(text + "\n" + prose) == "\n" + prose
+
+
+def test_a_claim_holds_only_if_it_holds_on_both_seeds_and_stetr_stands_in_both_pairings():
+    from lanegraph.experiments.paper_benchmark import paper_checks
+
+    evals = _fake_evaluations()
+    one_seed = {c["claim"]: c for c in paper_checks(evals, resamples=50)}
+    for key in ("STSU(1)", "PostMerge(3)", "Ours(1)", "Ours(3)") + tuple(f"Ours(p{p},f{f})" for p in range(3) for f in range(3)):
+        evals[key + " seed 1"] = evals[key]
+    # Seed 1 of Ours(3) falls behind its Ours(1): the M-F ordering then fails on that seed, hence overall.
+    evals["Ours(3) seed 1"] = evals["Ours(p1,f1) seed 1"] = evals["STSU(1)"]
+    checks = {c["claim"]: c for c in paper_checks(evals, resamples=50)}
+    order = checks["Ours(3) > Ours(1) > STSU(1) in M-F"]
+    assert one_seed["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"]
+    assert order["by_seed"] == {"seed 0": True, "seed 1": False} and order["holds"] is False
+    assert {r["seed"] for r in order["comparisons"]} == {"seed 0", "seed 1"}
+    assert order["comparisons"][2]["a"] == "Ours(3) seed 1" and "seed 1: " in order["numbers"]
+    stetr = checks["STETR(3) > STSU(1) in C-F"]  # one STETR model, compared with both STSU seeds
+    assert [(r["a"], r["b"]) for r in stetr["comparisons"]] == [("STETR(3)", "STSU(1)"), ("STETR(3)", "STSU(1) seed 1")]
+    # A verdict that holds on both seeds is settled only if every interval of both clears the margin.
+    pm = checks["PostMerge(3) ≥ STSU(1) in M-F"]
+    assert pm["settled"] == all(r["bootstrap"]["low"] > r["margin"] for r in pm["comparisons"]) or not pm["holds"]
 
 
 def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder(tiny_dataset, tmp_path):
@@ -238,16 +278,34 @@ def test_a_model_trained_on_another_schedule_is_refused_not_mixed_in(tmp_path):
     assert not (record / "training.json").exists()
 
 
-def test_the_full_run_trains_every_model_on_one_schedule():
+def test_the_full_run_gives_every_main_model_12000_samples_from_600_scenes_and_the_ablation_one_budget():
     from pathlib import Path
 
-    from lanegraph.config import load_config
-    from lanegraph.experiments.paper_benchmark import PAPER_OVERRIDES, paper_configs
+    from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler
+    from lanegraph.data.synthetic_splits import benchmark_sequences
+    from lanegraph.experiments.paper_benchmark import ABLATION_ROWS, RUNS, paper_configs, run_config
 
     configs = paper_configs(Path(__file__).resolve().parents[2] / "configs")  # the repository's configs/
-    cfgs = {name: load_config(path, PAPER_OVERRIDES) for name, path in configs.items()}
-    assert {c.optim.steps for c in cfgs.values()} == {2000} and {c.val_every for c in cfgs.values()} == {500}
-    assert len({(c.optim.lr, c.optim.batch_size, c.optim.warmup_steps, c.seed) for c in cfgs.values()}) == 1
+    cfgs = {run.name: run_config(run, configs) for run in RUNS}
+    main = [r.name for r in RUNS if r.group == "main"]
+    assert sorted(main) == ["ours", "ours-seed1", "stetr", "stsu", "stsu-seed1"]
+    for name in main:
+        c = cfgs[name]
+        assert c.optim.steps * c.optim.batch_size >= 12_000 and c.val_every == c.optim.steps // 4, name
+        # The scenes the first 12,000 samples of the order visit (read off the order, nothing built).
+        train = LaneGraphDataset(benchmark_sequences("train"), FrameSampling(0, 0))
+        order = list(SceneGroupedSampler(train, c.seed, c.data.scenes_at_once, c.data.samples_per_scene))
+        assert len({train.index[i][0] for i in order[:12_000]}) >= 600, name
+        assert c.data.val_limit is None and c.data.val_frames_per_sequence, name  # all 50 val sequences
+    assert len({(c.optim.lr, c.optim.batch_size, c.optim.warmup_steps, c.optim.steps) for n, c in cfgs.items()
+                if n in main}) == 1
+    assert {cfgs[n].seed for n in main} == {0, 1}
+    ablation = [cfgs[r.name] for r in RUNS if r.group == "ablation"]
+    assert len(ablation) == len(ABLATION_ROWS) == 4
+    assert {c.optim.steps * c.optim.batch_size for c in ablation} == {6000}
+    flags = [(c.data.random_frames, c.model.mask_unseen, c.data.window_s) for c in ablation]
+    assert flags == [(False, False, 2.0), (True, False, 2.0), (True, True, 2.0), (True, True, 3.0)]
+    assert flags[-1] == (cfgs["ours"].data.random_frames, cfgs["ours"].model.mask_unseen, cfgs["ours"].data.window_s)
 
 
 def test_road_breakdown_sums_the_sequences_of_each_kind():

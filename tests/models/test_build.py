@@ -40,6 +40,7 @@ def test_build_model_kinds(kind, cls):
     ("norm", "frozen", r"model\.norm: expected batch or group, got 'frozen'"),
     ("norm", "layer", r"model\.norm: .*'layer'"),
     ("backbone_norm", "instance", r"model\.backbone_norm: expected batch, group or frozen, got 'instance'"),
+    ("attention_dropout", 1.5, r"model\.attention_dropout: expected 0 <= p < 1"),
 ])
 def test_bad_choices_raise_an_input_error_naming_the_key(key, value, message):
     with pytest.raises(InputError, match=message):
@@ -118,3 +119,24 @@ def test_group_norms_where_asked():
     model = build_model(ModelConfig(**TINY, backbone_norm="group"))
     assert not any(isinstance(m, nn.BatchNorm2d) for m in model.encoder.backbone.modules())
     assert any(isinstance(m, nn.BatchNorm2d) for m in model.encoder.neck.modules())
+
+
+def test_a_frozen_stem_stays_as_loaded_while_the_rest_trains():
+    """model.frozen_stem: the stem's weights and statistics survive training steps unchanged, it stays in eval
+    mode through model.train(), gets no gradient, and the layers after it still learn."""
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(**TINY, kind="stsu", frozen_stem=True)).train()
+    stem, deep = model.encoder.backbone.stem, model.encoder.backbone.deep
+    assert not stem.training and deep.training
+    before = [t.clone() for t in stem.state_dict().values()]
+    deep_before = [p.clone() for p in deep.parameters()]
+    opt = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=0.1)
+    images, K, cam = _inputs()
+    for _ in range(2):
+        out = model(images, K, cam)
+        opt.zero_grad()
+        (out["control_points"].square().mean() + out["existence_logits"].square().mean()).backward()
+        opt.step()
+    assert all(p.grad is None for p in stem.parameters())
+    assert all(torch.equal(a, b) for a, b in zip(before, stem.state_dict().values()))
+    assert _changed(deep_before, list(deep.parameters()))

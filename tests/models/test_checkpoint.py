@@ -89,6 +89,34 @@ def test_export_keeps_the_model_and_drops_the_optimizer(tiny_checkpoint, tmp_pat
     assert (tmp_path / "shipped.safetensors").stat().st_size < Path(str(tiny_checkpoint).replace(".json", ".safetensors")).stat().st_size
 
 
+def test_a_half_precision_export_loads_into_the_same_model_and_keeps_what_float16_cannot_hold(tiny_checkpoint, tmp_path):
+    from lanegraph.models.checkpoint import (
+        export_model_checkpoint,
+        load_model,
+        read_checkpoint,
+    )
+
+    full = export_model_checkpoint(tiny_checkpoint, tmp_path / "full.json")
+    half = export_model_checkpoint(tiny_checkpoint, tmp_path / "half.json", dtype="float16")
+    meta, tensors = read_checkpoint(half)
+    assert meta["metadata"]["weights_dtype"] == "float16"
+    assert {t.dtype for t in tensors.values() if t.is_floating_point()} == {torch.float16}
+    assert any(not t.is_floating_point() for t in tensors.values())  # BatchNorm's counters stay integers
+    assert (tmp_path / "half.safetensors").stat().st_size < 0.6 * (tmp_path / "full.safetensors").stat().st_size
+    a, _, _ = load_model(full)
+    b, _, _ = load_model(half)
+    for (k, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert y.dtype == x.dtype, k  # the model's own dtype: float16 is only how the file stores it
+        torch.testing.assert_close(y, x, atol=1e-3, rtol=1e-3)
+
+    from lanegraph.models.checkpoint import _to_half
+
+    big = torch.tensor([1.0, 1e6])  # beyond float16's 65504: kept in float32, not turned into inf
+    assert _to_half(big).dtype == torch.float32 and _to_half(torch.tensor([1.0, 2.0])).dtype == torch.float16
+    with pytest.raises(ValueError, match="dtype"):
+        export_model_checkpoint(tiny_checkpoint, tmp_path / "x.json", dtype="bfloat16")
+
+
 def test_averaging_two_checkpoints_gives_the_mean_of_their_weights(tmp_path):
     from lanegraph.models.checkpoint import average_checkpoints
 

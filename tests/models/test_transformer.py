@@ -123,3 +123,26 @@ def test_masked_tokens_change_nothing_and_get_no_gradient_in_training():
     changed = tokens.detach().clone()
     changed[mask] = 100 * torch.randn(int(mask.sum()), 16)
     torch.testing.assert_close(tr(changed, pos, mask), hs.detach(), atol=1e-5, rtol=1e-5)
+
+
+def test_attention_dropout_alone_can_be_turned_off():
+    """set_attention_dropout(0) stops dropping attention weights: with every other dropout off too, a model
+    built with heavy dropout then gives in training what it gives in evaluation (before, it does not)."""
+    torch.manual_seed(0)
+    tr = LaneTransformer(d_model=16, n_heads=2, ffn_dim=32, n_encoder=2, n_decoder=2, n_queries=5, dropout=0.5)
+    for m in tr.modules():
+        if isinstance(m, torch.nn.Dropout):
+            m.p = 0.0  # residual and feed-forward dropout off: only the attention's remains
+    tokens, pos = _inputs()
+    with torch.no_grad():
+        expected = tr.eval()(tokens, pos)
+        assert not torch.allclose(tr.train()(tokens, pos), expected, atol=1e-4)
+        tr.set_attention_dropout(0.0)
+        torch.testing.assert_close(tr.train()(tokens, pos), expected, atol=1e-5, rtol=1e-5)
+
+
+def test_attention_dropout_outside_zero_to_one_is_refused():
+    import pytest
+
+    with pytest.raises(ValueError, match="attention dropout"):
+        _transformer().set_attention_dropout(1.0)

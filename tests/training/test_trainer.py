@@ -244,6 +244,21 @@ def test_the_training_flags_reach_the_data_and_the_model(data, tmp_path):
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in tr.model.encoder.parameters())
 
 
+def test_the_speed_and_validation_flags_reach_the_model_the_optimizer_and_the_validation_set(data, tmp_path):
+    from lanegraph.data.dataset import CachedFrames
+
+    cfg = load_config(None, _overrides(data, steps=1) + ["model.frozen_stem=true", "model.attention_dropout=0.0",
+                                                         "data.val_frames_per_sequence=2", "data.val_in_memory=true"])
+    tr = Trainer(cfg, tmp_path)
+    stem = {id(p) for p in tr.model.encoder.backbone.stem.parameters()}
+    optimized = {id(p) for g in tr.opt.param_groups for p in g["params"]}
+    assert stem and not stem & optimized and len(optimized) == sum(1 for p in tr.model.parameters() if p.requires_grad)
+    assert {layer.self_attn.dropout for layer in tr.model.transformer.encoder_layers} == {0.0}
+    assert len(tr.val_set) == 2 and all(isinstance(s, CachedFrames) for s in tr.val_set.sequences)
+    before = tr.evaluate()
+    assert tr.evaluate() == before  # read from memory the second time: the same validation
+
+
 def test_samples_per_scene_shortens_the_epoch_the_trainer_walks(data, tmp_path):
     """With data.samples_per_scene the trainer's epoch is the capped order: batches wrap into the next
     epoch after that many samples, and each epoch draws its samples anew."""
