@@ -75,6 +75,9 @@ ABLATION_ROWS = (("base", ("data.random_frames=false", "model.mask_unseen=false"
                  ("+ frame dropout", ("model.mask_unseen=false", "data.window_s=2.0")),
                  ("+ masking", ("data.window_s=2.0",)),
                  ("+ offsets", ()))
+# The training speed-ups of the paper configs turned off: attention dropout as the residual one, the stem trained.
+SPEEDUPS_OFF = ("model.attention_dropout=null", "model.frozen_stem=false")
+WITHOUT_SPEEDUPS = "+ offsets, without the speed-ups"
 _STSU_EVALS = {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")}
 # In the order they are trained: seed 0 of every model first (the paper's table), then seed 1, then the ablation.
 RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True),
@@ -83,7 +86,10 @@ RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True),
         Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
         Run("ours-seed1", "ours", ("seed=1",), {"Ours(grid)": (2, 2, "grid")}, suffix=" seed 1"),
         *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "grid")},
-              suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)))
+              suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)),
+        # What the training speed-ups cost in accuracy: the last ablation row without them.
+        Run("ours-without-speedups", "ours", ABLATION_SCHEDULE + SPEEDUPS_OFF, {"Ours(grid)": (1, 1, "grid")},
+            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check"))
 SEED_SUFFIXES = ("", " seed 1")  # the main rows' two training seeds, as evaluation labels carry them
 # The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
 ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "grid"),
@@ -707,16 +713,19 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                     f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS) + " |")
             lines.append("")
         lines.pop()
-    ablation = [(label, f" [{label}]") for label, _ in ABLATION_ROWS if f"Ours(3) [{label}]" in evals]
+    ablation = [(label, f" [{label}]") for label in [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
+                if f"Ours(3) [{label}]" in evals]
     if ablation:
-        steps = {t["steps"] for n, t in trained.items() if n.startswith("ours-ablation")}
+        steps = {t["steps"] for n, t in trained.items() if n.startswith("ours-ablation") or n == "ours-without-speedups"}
         lines += ["", "## Training Ours as the paper does: one change at a time", "",
                   f"Four trainings of Ours on one smaller budget ({', '.join(str(2 * x) for x in sorted(steps))} "
                   "samples, seed 0; `paper_benchmark.ABLATION_ROWS`): the base trains on fixed windows of three frames "
                   "within ±2 s; `+ frame dropout` keeps a random 1 to 3 of them (`data.random_frames`); `+ masking` keeps "
                   "BEV tokens no frame saw out of attention (`model.mask_unseen`); `+ offsets` draws them within ±3 s, "
-                  "so that the test's 2 s lies inside the range (`data.window_s: 3.0`). The last row is "
-                  "`configs/paper-ours.yaml` at the smaller budget. In %:", "",
+                  "so that the test's 2 s lies inside the range (`data.window_s: 3.0`). `+ offsets` is "
+                  "`configs/paper-ours.yaml` at the smaller budget; the row after it trains the same without the "
+                  "training speed-ups (attention dropout on, the stem trained: `paper_benchmark.SPEEDUPS_OFF`), "
+                  "which is what they cost in accuracy. In %:", "",
                   "| training | Ours(1) M-F | Ours(3) M-F | Ours(1) C-F (edges) | Ours(3) C-F (edges) | "
                   "Ours(3) M-F, mean over sequences |", "|---|---|---|---|---|---|"]
         for label, sfx in ablation:

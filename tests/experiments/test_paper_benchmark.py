@@ -66,7 +66,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
         e, e0 = every[key + " seed 1"], every[key]
         assert row[2] == f"{100 * e['M-F']:.2f}" and row[7] == f"{100 * (e['M-F'] - e0['M-F']):+.2f}", key
     ablation = _table(text, "| training | Ours(1) M-F |")
-    assert [r[0] for r in ablation] == ["base", "+ frame dropout", "+ masking", "+ offsets"]
+    assert [r[0] for r in ablation] == ["base", "+ frame dropout", "+ masking", "+ offsets", "+ offsets, without the speed-ups"]
     assert ablation[0][2] == f"{100 * every['Ours(3) [base]']['M-F']:.2f}"
     claims = {r[0]: r[1] for r in _table(text, "| claim | holds |")}
     assert claims == {c["claim"]: "yes" if c["holds"] else "**no**" for c in results_json_checks(every)}
@@ -83,7 +83,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     results = json.loads((record / "results.json").read_text())
     cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
     assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9
-    assert len(cells) == 9 + 9 + 4 * 4  # seeds 0 and 1: past × future ≤ 2; each ablation row: ≤ 1
+    assert len(cells) == 9 + 9 + 5 * 4  # seeds 0 and 1: past × future ≤ 2; each ablation row and the speed check: ≤ 1
     assert not (record / "in-progress").exists()  # every training finished: no copy of one in progress is kept
     # The record holds each evaluated model without optimizer state, its log and its training time.
     from lanegraph.experiments.paper_benchmark import RUNS
@@ -283,6 +283,7 @@ def test_the_full_run_gives_every_main_model_12000_samples_from_600_scenes_and_t
 
     from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler
     from lanegraph.data.synthetic_splits import benchmark_sequences
+    from lanegraph.config import config_to_dict
     from lanegraph.experiments.paper_benchmark import ABLATION_ROWS, RUNS, paper_configs, run_config
 
     configs = paper_configs(Path(__file__).resolve().parents[2] / "configs")  # the repository's configs/
@@ -306,6 +307,14 @@ def test_the_full_run_gives_every_main_model_12000_samples_from_600_scenes_and_t
     flags = [(c.data.random_frames, c.model.mask_unseen, c.data.window_s) for c in ablation]
     assert flags == [(False, False, 2.0), (True, False, 2.0), (True, True, 2.0), (True, True, 3.0)]
     assert flags[-1] == (cfgs["ours"].data.random_frames, cfgs["ours"].model.mask_unseen, cfgs["ours"].data.window_s)
+    # The speed check: the last ablation row with the speed-ups off, nothing else changed.
+    check = [r for r in RUNS if r.group == "speed check"]
+    assert len(check) == 1
+    slow, fast = config_to_dict(cfgs[check[0].name]), config_to_dict(ablation[-1])
+    assert (slow["model"]["frozen_stem"], slow["model"]["attention_dropout"]) == (False, None)
+    assert (fast["model"]["frozen_stem"], fast["model"]["attention_dropout"]) == (True, 0.0)
+    slow["model"].update(frozen_stem=True, attention_dropout=0.0)
+    assert slow == fast
 
 
 def test_road_breakdown_sums_the_sequences_of_each_kind():
