@@ -200,9 +200,13 @@ def _same_config(entry: dict, wanted: dict, source: Path, name: str, remedy: str
                              f"{wanted['optim']['steps']}: {remedy}")
         raise InputError(f"{source}: {name} was recorded without its config, so it cannot be checked against this "
                          f"run's: {remedy}")
+    from lanegraph.config import config_from_dict, config_to_dict
+
+    # With the defaults filled in, so that a key added to the config since then is no difference.
+    recorded = config_to_dict(config_from_dict(entry["config"], str(source)))
     for section, values in wanted.items():
         for key, value in (values.items() if isinstance(values, dict) else [(None, values)]):
-            had = entry["config"].get(section, {}) if key is not None else entry["config"].get(section)
+            had = recorded.get(section, {}) if key is not None else recorded.get(section)
             had = had.get(key) if key is not None and isinstance(had, dict) else had
             if had != value:
                 where = section if key is None else f"{section}.{key}"

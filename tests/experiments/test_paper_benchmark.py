@@ -384,3 +384,21 @@ def test_the_sequence_mean_bootstrap_is_a_mean_of_the_sequences_own_m_f():
     own = [summarize_counters(c)["M-F"] for c in e["per_sequence"].values()]
     assert summarize(total)[key] == __import__("pytest").approx(sum(own) / len(own))
     assert summarize(total)[key] == __import__("pytest").approx(e["sequence_mean"]["M-F"])
+
+
+def test_a_recorded_run_is_checked_against_the_whole_config_with_later_keys_at_their_defaults(tmp_path):
+    import pytest
+
+    from lanegraph.config import config_to_dict, load_config
+    from lanegraph.errors import InputError
+    from lanegraph.experiments.paper_benchmark import _same_config
+
+    wanted = config_to_dict(load_config(None, ["optim.steps=10"]))
+    older = config_to_dict(load_config(None, ["optim.steps=10"]))
+    del older["model"]["frozen_stem"]  # recorded before the key existed: its default is what that run had
+    _same_config({"steps": 10, "config": older}, wanted, tmp_path / "training.json", "ours", "remedy")
+    older["optim"]["lr"] = 1.0
+    with pytest.raises(InputError, match=r"training.json: ours was trained with optim.lr=1.0, this run uses"):
+        _same_config({"steps": 10, "config": older}, wanted, tmp_path / "training.json", "ours", "remedy")
+    with pytest.raises(InputError, match="recorded without its config"):
+        _same_config({"steps": 10}, wanted, tmp_path / "training.json", "ours", "remedy")
