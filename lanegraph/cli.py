@@ -6,20 +6,94 @@ stderr and exit status 2 — never a traceback. Machine-readable output (``--jso
 alone; logs and progress go to stderr. Building the parser imports nothing heavy (no torch, numpy,
 OpenCV or matplotlib), so ``--help`` and ``--version`` answer at once; each subcommand imports what it
 needs when it runs. ``bench`` has one sub-subcommand per MODE, each with only its own options.
+
+Expected failures, each one line ``lanegraph COMMAND: error: ...`` on stderr and no traceback:
+
+- :class:`~lanegraph.errors.InputError` (a bad file or value) — status 2;
+- :class:`OSError` (an output or input place that cannot be written or read: missing, read-only,
+  full, a file where a folder belongs) — ``PATH: reason``, status 2;
+- :class:`MemoryError` (sizes beyond this machine) — status 1;
+- a bad argument — argparse's message on one line, status 2; every numeric option is range-checked
+  as it is parsed (the ``type=`` functions below), so no command starts on a NaN or a zero count;
+- Ctrl-C — status 130.
+
+Anything else (a TypeError, a plain ValueError of our own code) is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from lanegraph import __version__
+from lanegraph.atomic_files import check_can_create  # standard library only: --help stays fast
 from lanegraph.errors import InputError
+
+MAX_IMAGE_SIDE = 8192  # pixels: a larger --width/--height is a typo (a frame alone would be gigabytes)
+
+
+def _integer(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: an integer from ``low`` (to ``high``)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"expected {low} to {high}, got {value}" if high is not None else
+                                             f"expected at least {low}, got {value}")
+        return value
+    return parse
+
+
+def _number(low: float | None = None, high: float | None = None, above: float | None = None,
+            below: float | None = None) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number, at least ``low`` / at most ``high`` / greater than ``above`` /
+    less than ``below``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
+        if low is not None and high is not None and not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"expected a number from {low:g} to {high:g}, got {text}")
+        if below is not None and (value >= below or (low is not None and value < low)):
+            raise argparse.ArgumentTypeError(f"expected a number from {low:g} to below {below:g}, got {text}"
+                                             if low is not None else f"expected a number below {below:g}, got {text}")
+        if low is not None and value < low:
+            raise argparse.ArgumentTypeError(f"expected at least {low:g}, got {text}")
+        if above is not None and value <= above:
+            raise argparse.ArgumentTypeError(f"expected a number above {above:g}, got {text}")
+        return value
+    return parse
+
+
+COUNT = _integer(1)                      # sequences, steps, repeats, rounds, --limit, --every
+NON_NEGATIVE = _integer(0)               # --past/--future (0: the reference alone), --max-pictures, --schedule-samples
+SEED = _integer(0)                       # numpy refuses negative seeds
+SIDE = _integer(1, MAX_IMAGE_SIDE)       # --width / --height
+FRACTION = _number(0.0, 1.0)             # thresholds on probabilities
+SHARE = _number(low=0.0, below=1.0)      # --val-fraction (1 would leave no train split)
+COSINE = _number(-1.0, 1.0)              # --pm-direction
+POSITIVE = _number(above=0.0)            # seconds, metres, frames per second
+FINITE = _number()                       # --time-offset (either sign)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (the §5 contract), ``lanegraph CMD: error: --opt: why``."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message.removeprefix('argument ')}\n")
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    check_can_create(args.out, folder=True)
     if args.example:
         from lanegraph.viz.example_scene import write_example
 
@@ -54,6 +128,9 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from lanegraph.sim.dataset_writer import contact_sheet, generate_dataset
     from lanegraph.sim.world import SynthConfig
 
+    check_can_create(args.out, folder=True)
+    if args.preview:
+        check_can_create(args.preview)  # before the rendering, not after it
     config = SynthConfig(width=args.width, height=args.height, duration_s=args.duration)
     world = None
     if args.map:
@@ -84,6 +161,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from lanegraph.training.trainer import Trainer
 
     cfg = load_config(path=args.config, overrides=args.overrides)
+    check_can_create(args.out, folder=True)
     trainer = Trainer(cfg, out_dir=args.out)
     if args.resume:
         if trainer.resume():
@@ -172,6 +250,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 
 def _cmd_prepare(args: argparse.Namespace) -> int:
+    check_can_create(args.out, folder=True)
     if args.dataset == "nuscenes":
         from lanegraph.data.nuscenes import prepare_nuscenes
 
@@ -193,6 +272,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
     from lanegraph.inference.onnx_export import export_onnx, onnx_parity
 
+    check_can_create(args.out)
     files = export_onnx(checkpoint=args.checkpoint, out=args.out, frames=args.frames)
     result = {"encoder": str(files["encoder"]), "aggregator": str(files["aggregator"]), "frames": args.frames}
     try:
@@ -240,6 +320,9 @@ def _bench_synth_stats(args: argparse.Namespace) -> dict:
         stats_markdown,
     )
 
+    for path in (args.markdown, args.sheet):
+        if path:
+            check_can_create(path)  # before the statistics, not after them
     result = benchmark_stats(split=args.split, limit=args.limit)
     if args.markdown:
         command = f"lanegraph bench synth-stats --split {args.split}" + (f" --limit {args.limit}" if args.limit else "")
@@ -285,8 +368,16 @@ def _bench_postmerge(args: argparse.Namespace) -> dict:
 
     if args.data.endswith(":test"):
         raise InputError("bench postmerge: thresholds are chosen on validation data, never on test")
-    result = tune_postmerge(checkpoint=args.checkpoint, data=args.data,
-                            limit=args.limit if args.limit is not None else 10, progress=not args.json)
+    if args.markdown:
+        check_can_create(args.markdown)  # before the predictions, not after them
+    limit = args.limit if args.limit is not None else 10
+    result = tune_postmerge(checkpoint=args.checkpoint, data=args.data, limit=limit, progress=not args.json)
+    if not result["samples"]:  # thresholds chosen on nothing would look like a result
+        from lanegraph.data.dataset import open_sequences
+        from lanegraph.inference.predict import no_samples_error
+
+        raise no_samples_error(args.data, "val", len(open_sequences(args.data, "val", limit)),
+                               "labelled frame to tune PostMerge on", limit)
     if args.markdown:
         command = f"lanegraph bench postmerge --checkpoint {args.checkpoint} --data {args.data}"
         command += (f" --limit {args.limit}" if args.limit is not None else "") + f" --markdown {args.markdown}"
@@ -318,6 +409,9 @@ def _bench_paper(args: argparse.Namespace) -> dict:
         f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
         f" --markdown {args.markdown}" if args.markdown else "") + (f" --configs {args.configs}" if args.configs else "")
     out, record, doc = paper_paths(args.out, args.record, args.markdown, args.smoke)
+    check_can_create(out, folder=True)
+    check_can_create(record, folder=True)
+    check_can_create(doc)
     plot = str(Path(doc).parent / "img" / "ablation.png")
     full = run_paper_benchmark(out_dir=out, doc=doc, plot=plot, settings=PaperSettings(smoke=args.smoke),
                                progress=not args.json, command=command, record_dir=record,
@@ -339,7 +433,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="lanegraph",
         description="Online lane-graph extraction from onboard video: Bezier centerlines and their "
         "connectivity in the bird's-eye view of a front camera.",
@@ -352,8 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "shipped checkpoint, score them against the clip's exact labels and draw them.")
     demo.add_argument("--out", default="lanegraph-demo", help="output folder (default: %(default)s)")
     demo.add_argument("--checkpoint", help="another checkpoint than the shipped one (package data: lanegraph/shipped/)")
-    demo.add_argument("--seed", type=int, default=7_000_000, help="seed of the synthetic clip (default: %(default)s)")
-    demo.add_argument("--duration", type=float, default=12.0, help="seconds of clip (default: %(default)s)")
+    demo.add_argument("--seed", type=SEED, default=7_000_000, help="seed of the synthetic clip (default: %(default)s)")
+    demo.add_argument("--duration", type=POSITIVE, default=12.0, help="seconds of clip (default: %(default)s)")
     demo.add_argument("--example", action="store_true",
                       help="instead, draw the built-in example scene through the geometry alone (no model)")
     demo.add_argument("--video", action="store_true",
@@ -366,12 +460,12 @@ def build_parser() -> argparse.ArgumentParser:
                            description="Render procedural driving sequences (road networks, traffic, a front camera) "
                            "with exact lane-graph labels into a dataset folder (docs/design.md §4.2). Re-running resumes.")
     synth.add_argument("--out", required=True, help="output dataset folder")
-    synth.add_argument("--scenes", type=int, required=True, help="number of sequences")
-    synth.add_argument("--seed", type=int, default=0, help="seed of the first sequence (default: %(default)s)")
-    synth.add_argument("--width", type=int, default=800)
-    synth.add_argument("--height", type=int, default=448)
-    synth.add_argument("--duration", type=float, default=20.0, help="seconds per sequence (default: %(default)s)")
-    synth.add_argument("--val-fraction", type=float, default=0.25, help="share of sequences in the val split")
+    synth.add_argument("--scenes", type=COUNT, required=True, help="number of sequences")
+    synth.add_argument("--seed", type=SEED, default=0, help="seed of the first sequence (default: %(default)s)")
+    synth.add_argument("--width", type=SIDE, default=800)
+    synth.add_argument("--height", type=SIDE, default=448)
+    synth.add_argument("--duration", type=POSITIVE, default=20.0, help="seconds per sequence (default: %(default)s)")
+    synth.add_argument("--val-fraction", type=SHARE, default=0.25, help="share of sequences in the val split")
     synth.add_argument("--preview", metavar="PNG", help="also write a contact sheet of a few labelled frames")
     synth.add_argument("--map", metavar="FILE", help="drive in a real map instead of generated towns: an Argoverse 2 "
                        "map JSON (inside its log folder: along the recorded drive, with the real front camera) or a "
@@ -386,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--config", help="YAML config (configs/*.yaml); defaults if omitted")
     train.add_argument("--out", default="runs/train", help="output folder (default: %(default)s)")
     train.add_argument("--resume", action="store_true", help="continue from OUT/last exactly")
-    train.add_argument("--stop-after", type=int, metavar="STEPS", help="stop (and save) after this many steps")
+    train.add_argument("--stop-after", type=COUNT, metavar="STEPS", help="stop (and save) after this many steps")
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides, e.g. optim.lr=1e-4")
     train.set_defaults(func=_cmd_train)
@@ -397,20 +491,20 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--checkpoint", required=True, help="checkpoint (NAME.json / NAME.safetensors)")
     ev.add_argument("--data", required=True, help="a dataset folder or synthetic:<split>")
     ev.add_argument("--split", default="val", help="split of a dataset folder (default: %(default)s)")
-    ev.add_argument("--past", type=int, help="frames before the reference (default: the checkpoint's)")
-    ev.add_argument("--future", type=int, help="frames after the reference (default: the checkpoint's)")
-    ev.add_argument("--spacing", type=float, help="seconds between frames (default: the checkpoint's)")
-    ev.add_argument("--limit", type=int, help="only the first N sequences")
+    ev.add_argument("--past", type=NON_NEGATIVE, help="frames before the reference (default: the checkpoint's)")
+    ev.add_argument("--future", type=NON_NEGATIVE, help="frames after the reference (default: the checkpoint's)")
+    ev.add_argument("--spacing", type=POSITIVE, help="seconds between frames (default: the checkpoint's)")
+    ev.add_argument("--limit", type=COUNT, help="only the first N sequences")
     ev.add_argument("--predictions", metavar="JSONL", help="also write the predictions")
     ev.add_argument("--method", choices=["model", "postmerge"], default="model",
                     help="model: all frames into the model; postmerge: each frame alone, graphs merged (default: %(default)s)")
     from lanegraph.graph.postmerge_settings import PostMergeThresholds  # torch-free: --help stays fast
 
     pm = PostMergeThresholds()
-    ev.add_argument("--pm-prob", type=float, default=pm.prob, help="postmerge: existence threshold (default: %(default)s)")
-    ev.add_argument("--pm-direction", type=float, default=pm.direction,
+    ev.add_argument("--pm-prob", type=FRACTION, default=pm.prob, help="postmerge: existence threshold (default: %(default)s)")
+    ev.add_argument("--pm-direction", type=COSINE, default=pm.direction,
                     help="postmerge: minimum cosine between lane directions (default: %(default)s)")
-    ev.add_argument("--pm-distance", type=float, default=pm.distance_m,
+    ev.add_argument("--pm-distance", type=POSITIVE, default=pm.distance_m,
                     help="postmerge: metres within which points count as shared (default: %(default)s)")
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--quiet", action="store_true")
@@ -427,17 +521,17 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--poses", help="--video: poses as CSV (timestamp_s + m00..m33, or tx,ty,tz,qw,qx,qy,qz) or JSONL "
                     "(timestamp_s + world_from_ego, or translation + rotation), interpolated to the frame times")
     pr.add_argument("--camera", help="--video: camera.json (K, width, height, ego_from_cam)")
-    pr.add_argument("--fps", type=float, help="--video: frame rate (required for a folder of frames)")
-    pr.add_argument("--time-offset", type=float, default=0.0, help="--video: pose time of the first frame (s)")
+    pr.add_argument("--fps", type=POSITIVE, help="--video: frame rate (required for a folder of frames)")
+    pr.add_argument("--time-offset", type=FINITE, default=0.0, help="--video: pose time of the first frame (s)")
     pr.add_argument("--no-overlay", action="store_true", help="--video: no overlay video")
     pr.add_argument("--out", required=True, help="output folder")
     pr.add_argument("--split", help="dataset folder: only this split")
-    pr.add_argument("--past", type=int, help="frames before the reference (default: the checkpoint's)")
-    pr.add_argument("--future", type=int, help="frames after the reference (default: the checkpoint's)")
-    pr.add_argument("--spacing", type=float, help="seconds between frames (default: the checkpoint's)")
+    pr.add_argument("--past", type=NON_NEGATIVE, help="frames before the reference (default: the checkpoint's)")
+    pr.add_argument("--future", type=NON_NEGATIVE, help="frames after the reference (default: the checkpoint's)")
+    pr.add_argument("--spacing", type=POSITIVE, help="seconds between frames (default: the checkpoint's)")
     pr.add_argument("--method", choices=["model", "postmerge"], default="model")
-    pr.add_argument("--every", type=int, help="predict every N-th frame (default: the keyframes, else every frame)")
-    pr.add_argument("--max-pictures", type=int, default=50, help="pictures at most, spread over the frames (default: %(default)s)")
+    pr.add_argument("--every", type=COUNT, help="predict every N-th frame (default: the keyframes, else every frame)")
+    pr.add_argument("--max-pictures", type=NON_NEGATIVE, default=50, help="pictures at most, spread over the frames (default: %(default)s)")
     pr.add_argument("--json", action="store_true")
     pr.add_argument("--quiet", action="store_true")
     pr.set_defaults(func=_cmd_predict)
@@ -453,7 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
                       "../shared/data/splits/nuscenes_stsu.json, STSU's split); default: every scene as val")
     prep.add_argument("--keyframes-only", action="store_true", help="nuscenes: no sweeps (2 Hz instead of 12 Hz)")
     prep.add_argument("--out", required=True, help="output dataset folder")
-    prep.add_argument("--limit", type=int, help="only the first N logs per split")
+    prep.add_argument("--limit", type=COUNT, help="only the first N logs per split")
     prep.add_argument("--quiet", action="store_true")
     prep.set_defaults(func=_cmd_prepare)
 
@@ -463,8 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--gt", required=True, help="ground-truth lane graphs (.jsonl or .json)")
     score.add_argument("--pred", required=True, help="predicted lane graphs (.jsonl or .json)")
     score.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    score.add_argument("--exist-thresh", type=float, default=0.3, help="keep lanes with existence above this")
-    score.add_argument("--assoc-thresh", type=float, default=0.4, help="edges with probability above this count")
+    score.add_argument("--exist-thresh", type=FRACTION, default=0.3, help="keep lanes with existence above this")
+    score.add_argument("--assoc-thresh", type=FRACTION, default=0.4, help="edges with probability above this count")
     score.set_defaults(func=_cmd_score)
 
     bench = sub.add_parser("bench", help="benchmarks (speed, dataset statistics, PostMerge thresholds, the paper's comparison)",
@@ -481,14 +575,14 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     b = mode("synth", _bench_synth, "frames per second of the synthetic world on one core (scene building + rendering)")
-    b.add_argument("--sequences", type=int, default=2, help="sequences to render (default: %(default)s)")
-    b.add_argument("--frames", type=int, default=241, help="frames per sequence (default: %(default)s)")
-    b.add_argument("--width", type=int, default=800, help="image width (default: %(default)s)")
-    b.add_argument("--height", type=int, default=448, help="image height (default: %(default)s)")
+    b.add_argument("--sequences", type=COUNT, default=2, help="sequences to render (default: %(default)s)")
+    b.add_argument("--frames", type=COUNT, default=241, help="frames per sequence (default: %(default)s)")
+    b.add_argument("--width", type=SIDE, default=800, help="image width (default: %(default)s)")
+    b.add_argument("--height", type=SIDE, default=448, help="image height (default: %(default)s)")
 
     b = mode("synth-stats", _bench_synth_stats, "statistics of a split of the synthetic benchmark")
     b.add_argument("--split", default="val", help="benchmark split (default: %(default)s)")
-    b.add_argument("--limit", type=int, help="only the first N sequences")
+    b.add_argument("--limit", type=COUNT, help="only the first N sequences")
     b.add_argument("--markdown", metavar="FILE", help="also write the statistics as Markdown")
     b.add_argument("--sheet", metavar="PNG", help="also write a contact sheet of varied frames")
 
@@ -497,17 +591,17 @@ def build_parser() -> argparse.ArgumentParser:
     b = mode("model", _bench_model, "milliseconds per lane graph of a checkpoint's model for T = 1, 3, 5 frames "
              "(recomputing, and streaming where the model allows it)")
     b.add_argument("--checkpoint", help="the checkpoint to time (default: the shipped one)")
-    b.add_argument("--repeats", type=int, default=15, help="timed runs per T (default: %(default)s)")
+    b.add_argument("--repeats", type=COUNT, default=15, help="timed runs per T (default: %(default)s)")
 
     b = mode("train", _bench_train, "training throughput of a config (samples per hour, batch making vs training "
              "step) and how many distinct scenes a schedule visits; --vs times a variant beside it in one run")
     b.add_argument("--config", help="YAML config (default: the defaults)")
-    b.add_argument("--steps", type=int, default=10, help="timed steps after 2 warm-up steps (default: %(default)s)")
-    b.add_argument("--schedule-samples", type=int, default=12_000,
+    b.add_argument("--steps", type=COUNT, default=10, help="timed steps after 2 warm-up steps (default: %(default)s)")
+    b.add_argument("--schedule-samples", type=NON_NEGATIVE, default=12_000,
                    help="count the distinct scenes among this many samples of the training order (default: %(default)s)")
     b.add_argument("--vs", nargs="+", metavar="key=value", help="overrides of a variant timed in alternation with the "
                    "base config; prints both and speed_ratio")
-    b.add_argument("--rounds", type=int, default=2, help="--vs: runs of each variant (default: %(default)s)")
+    b.add_argument("--rounds", type=COUNT, default=2, help="--vs: runs of each variant (default: %(default)s)")
     b.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides of the base")
 
     b = mode("postmerge", _bench_postmerge, "choose PostMerge's thresholds on validation predictions of a "
@@ -515,7 +609,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--checkpoint", required=True, help="the single-frame model whose predictions are merged")
     b.add_argument("--data", default="synthetic:val", help="validation data: a dataset folder (its val split) or "
                    "synthetic:val (default: %(default)s)")
-    b.add_argument("--limit", type=int, help="only the first N sequences (default: 10)")
+    b.add_argument("--limit", type=COUNT, help="only the first N sequences (default: 10)")
     b.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
 
     b = mode("paper", _bench_paper, "the paper's comparison on the synthetic benchmark: train STSU, Ours and STETR, "
@@ -536,27 +630,68 @@ def build_parser() -> argparse.ArgumentParser:
                         "(the per-frame work), opset 18, and check them against PyTorch with ONNX Runtime.")
     ex.add_argument("--checkpoint", required=True)
     ex.add_argument("--out", required=True, help="FILE.onnx")
-    ex.add_argument("--frames", type=int, default=3, help="frames the aggregation graph takes (default: %(default)s)")
+    ex.add_argument("--frames", type=COUNT, default=3, help="frames the aggregation graph takes (default: %(default)s)")
     ex.add_argument("--json", action="store_true")
     ex.set_defaults(func=_cmd_export)
 
+    for p in [*sub.choices.values(), *modes.choices.values()]:  # whose arguments main found unrecognized
+        p.set_defaults(parser_prog=p.prog)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; returns the exit status (it raises no SystemExit, not even for --help)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args, unknown = parser.parse_known_args(argv)
+    except SystemExit as e:  # a bad argument (one line, status 2), --help or --version (0)
+        return e.code if isinstance(e.code, int) else 0 if e.code is None else 2
+    if unknown:  # said by the (sub)command they were given to, not by the top parser
+        print(f"{getattr(args, 'parser_prog', parser.prog)}: error: unrecognized arguments: {' '.join(unknown)}",
+              file=sys.stderr)
+        return 2
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
+    name = getattr(args, "parser_prog", f"lanegraph {args.command}")  # "lanegraph bench MODE" for a bench mode
     try:
         return int(args.func(args) or 0)
     except InputError as e:
-        print(f"lanegraph {args.command}: error: {e}", file=sys.stderr)
+        print(f"{name}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # stdout's reader went away (``lanegraph ... --json | head``)
+        _quiet_stdout()
+        print(f"{name}: error: stdout: the reader has gone (broken pipe)", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"{name}: error: {os_error_line(e)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"{name}: error: out of memory (smaller sizes, fewer frames or --limit may fit)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
-        print(f"lanegraph {args.command}: interrupted", file=sys.stderr)
+        print(f"{name}: interrupted", file=sys.stderr)
         return 130
+
+
+def os_error_line(e: OSError) -> str:
+    """``PATH: reason`` of a failed file operation (both paths of a rename); the message alone without one."""
+    paths = [str(p) for p in (e.filename, e.filename2) if p is not None]
+    if not paths or not e.strerror:
+        return str(e)
+    reason = e.strerror
+    if isinstance(e, FileExistsError) and os.path.exists(paths[-1]) and not os.path.isdir(paths[-1]):
+        reason = "a file is in the way of a folder"  # mkdir(exist_ok=True) on a file
+    return f"{' -> '.join(paths)}: {reason}"
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush does not fail a second time."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # no real stdout (captured, or already closed)
+        pass
 
 
 if __name__ == "__main__":

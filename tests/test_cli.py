@@ -150,11 +150,87 @@ def test_bench_modes_keep_their_options_and_defaults():
                                   ["paper", "--checkpoint", "x.json"], ["postmerge", "--checkpoint", "x.json", "--frames", "3"],
                                   ["synth-stats", "--data", "synthetic:val"], ["postmerge"], []])
 def test_a_bench_option_of_another_mode_is_refused(args, capsys):
-    with pytest.raises(SystemExit) as e:
-        main(["bench", *args])
-    assert e.value.code == 2
+    assert main(["bench", *args]) == 2
     err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("lanegraph bench")  # one line, no usage block
     assert "unrecognized arguments" in err or "required" in err
+
+
+def test_main_returns_the_status_of_help_and_version_instead_of_exiting(capsys):
+    assert main(["--version"]) == 0 and capsys.readouterr().out.strip() == f"lanegraph {__version__}"
+    assert main(["eval", "--help"]) == 0 and "--pm-prob" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["eval", "--checkpoint", "c.json", "--data", "d", "--pm-prob", "nan"],
+     "lanegraph eval: error: --pm-prob: expected a finite number, got nan"),
+    (["score", "--gt", "g", "--pred", "p", "--assoc-thresh", "1.01"],
+     "lanegraph score: error: --assoc-thresh: expected a number from 0 to 1, got 1.01"),
+    (["predict", "--checkpoint", "c.json", "--out", "o", "--spacing", "0"],
+     "lanegraph predict: error: --spacing: expected a number above 0, got 0"),
+    (["bench", "synth", "--height", "100000"], "lanegraph bench synth: error: --height: expected 1 to 8192, got 100000"),
+    (["synth", "--out", "o", "--scenes", "2.5"], "lanegraph synth: error: --scenes: expected an integer, got '2.5'"),
+    (["synth", "--out", "o", "--scenes", "2", "--val-fraction", "1"],
+     "lanegraph synth: error: --val-fraction: expected a number from 0 to below 1, got 1"),
+])
+def test_a_number_out_of_range_is_refused_as_it_is_parsed(argv, line, capsys):
+    assert main(argv) == 2
+    assert capsys.readouterr().err == line + "\n"
+
+
+@pytest.mark.parametrize("argv", [
+    ["eval", "--checkpoint", "c.json", "--data", "d", "--past", "0", "--future", "100000", "--spacing", "1e-6",
+     "--pm-prob", "0", "--pm-direction", "-1", "--pm-distance", "1e9", "--limit", "1"],
+    ["predict", "--checkpoint", "c.json", "--out", "o", "--time-offset=-1e6", "--fps", "1000", "--max-pictures", "0"],
+    ["synth", "--out", "o", "--scenes", "1", "--width", "1", "--height", "8192", "--val-fraction", "0.99", "--seed", "0"],
+    ["score", "--gt", "g", "--pred", "p", "--exist-thresh", "1", "--assoc-thresh", "0"],
+])
+def test_valid_but_extreme_numbers_are_accepted(argv):
+    build_parser().parse_args(argv)  # raises SystemExit where refused
+
+
+def test_an_os_error_names_its_paths():
+    import errno
+
+    from lanegraph.cli import os_error_line
+
+    assert os_error_line(PermissionError(errno.EACCES, "Permission denied", "/out/x")) == "/out/x: Permission denied"
+    assert os_error_line(OSError(errno.EXDEV, "Invalid cross-device link", "/a", None, "/b")) == \
+        "/a -> /b: Invalid cross-device link"
+    assert os_error_line(OSError("/out/p.png: could not encode the picture")) == "/out/p.png: could not encode the picture"
+
+
+@pytest.mark.parametrize("failure, status, line", [
+    (PermissionError(13, "Permission denied", "/data/out/p.jsonl"), 2, "/data/out/p.jsonl: Permission denied"),
+    (OSError(28, "No space left on device", "/data/out/.p.jsonl.tmp"), 2, "/data/out/.p.jsonl.tmp: No space left on device"),
+    (FileExistsError(17, "File exists", __file__), 2, f"{__file__}: a file is in the way of a folder"),
+    (BrokenPipeError(32, "Broken pipe"), 2, "stdout: the reader has gone (broken pipe)"),
+    (MemoryError(), 1, "out of memory"),
+])
+def test_an_expected_failure_is_one_line_with_its_status(failure, status, line, monkeypatch, capsys):
+    import lanegraph.cli as cli
+
+    def fails(args):
+        raise failure
+
+    monkeypatch.setattr(cli, "_cmd_score", fails)
+    assert main(["score", "--gt", "g", "--pred", "p"]) == status
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"lanegraph score: error: {line}"), err
+
+
+@pytest.mark.parametrize("bug", [TypeError("a bug"), ValueError("a plain ValueError"), RuntimeError("a bug"),
+                                 KeyError("a bug")])
+def test_an_internal_error_keeps_its_traceback(bug, monkeypatch):
+    """Only the expected failures become one line: a bug in a command is not hidden."""
+    import lanegraph.cli as cli
+
+    def broken(args):
+        raise bug
+
+    monkeypatch.setattr(cli, "_cmd_score", broken)  # the parser is built in main, with the patched command
+    with pytest.raises(type(bug)):
+        main(["score", "--gt", "g", "--pred", "p"])
 
 
 def test_bench_paper_without_its_configs_is_one_line_and_runs_nothing(tmp_path, capsys):

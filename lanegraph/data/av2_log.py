@@ -15,7 +15,6 @@ them before use (``lanegraph prepare av2`` will).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from lanegraph.geometry.rigid_transform import (
     rotation_from_quaternion,
 )
 from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.input_files import BULK_LIMIT_BYTES, check_regular_file, read_json_file
 
 FRONT_CAMERA = "ring_front_center"
 LANE_TYPES = ("VEHICLE", "BUS")
@@ -41,8 +41,7 @@ LANE_TYPES = ("VEHICLE", "BUS")
 def read_feather(path: str | Path) -> list[dict]:
     """Rows of a .feather table as dicts (needs pyarrow: ``pip install 'lanegraph[av2]'``)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: file not found")
+    check_regular_file(path)  # pyarrow would block on a FIFO and fail unclearly on a folder
     try:
         import pyarrow.feather as feather
     except ImportError:
@@ -72,10 +71,24 @@ def read_av2_camera(log_dir: str | Path, sensor: str = FRONT_CAMERA) -> tuple[Ca
         raise InputError(f"{path_k}: no row for sensor {sensor!r}")
     if not extr:
         raise InputError(f"{path_e}: no row for sensor {sensor!r}")
+    from lanegraph.data.sequence_format import check_camera_bounds
+
     r = intr[0]
-    K = np.array([[r["fx_px"], 0.0, r["cx_px"]], [0.0, r["fy_px"], r["cy_px"]], [0.0, 0.0, 1.0]])
-    cam = Camera(K, int(r["width_px"]), int(r["height_px"]), _rigid(extr[0], str(path_e)))
-    return cam, np.array([r.get("k1", 0.0), r.get("k2", 0.0), r.get("k3", 0.0)], dtype=np.float64)
+    try:
+        K = np.array([[r["fx_px"], 0.0, r["cx_px"]], [0.0, r["fy_px"], r["cy_px"]], [0.0, 0.0, 1.0]], dtype=np.float64)
+        size = int(r["width_px"]), int(r["height_px"])
+        distortion = np.array([r.get("k1", 0.0), r.get("k2", 0.0), r.get("k3", 0.0)], dtype=np.float64)
+    except KeyError as e:
+        raise InputError(f"{path_k}: missing column {e.args[0]}") from None
+    except (TypeError, ValueError, OverflowError) as e:
+        raise InputError(f"{path_k}: sensor {sensor!r}: not a number ({e})") from None
+    try:
+        cam = Camera(K, *size, _rigid(extr[0], str(path_e)))
+    except InputError as e:
+        raise InputError(f"{path_k}: sensor {sensor!r}: {e}") from None
+    if not np.isfinite(distortion).all():
+        raise InputError(f"{path_k}: sensor {sensor!r}: k1..k3: expected finite numbers, got {distortion.tolist()}")
+    return check_camera_bounds(cam, f"{path_k}: sensor {sensor!r}"), distortion
 
 
 def read_av2_poses(log_dir: str | Path) -> tuple[PoseTrack, int]:
@@ -140,15 +153,10 @@ class AV2LaneSegment:
 def read_av2_lane_segments(path: str | Path, lane_types: tuple[str, ...] = LANE_TYPES) -> list[AV2LaneSegment]:
     """The lane segments of an AV2 map file of the given types, sorted by id; one clear error per problem."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: map file not found")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        segments = data["lane_segments"]
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise InputError(f"{path}: not a JSON file") from None
-    except (KeyError, TypeError):
-        raise InputError(f"{path}: no lane_segments (not an Argoverse 2 map)") from None
+    data = read_json_file(path, "map file", BULK_LIMIT_BYTES)
+    segments = data.get("lane_segments") if isinstance(data, dict) else None
+    if not isinstance(segments, dict):
+        raise InputError(f"{path}: no lane_segments (not an Argoverse 2 map)")
     out = []
     for key, seg in segments.items():
         where = f"{path}: lane_segments[{key}]"

@@ -28,6 +28,7 @@ from lanegraph.data.sequence_format import (
 from lanegraph.errors import InputError
 from lanegraph.geometry.bev_grid import TARGET_GRID
 from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.input_files import read_image_bgr
 
 SPLITS = ("train", "val")
 
@@ -63,9 +64,7 @@ class AV2Sequence:
 
     def image(self, position: int) -> np.ndarray:
         path = self._paths[position]
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise InputError(f"{path}: not a readable image")
+        img = read_image_bgr(path)
         if img.shape[:2] != (self.log.camera.height, self.log.camera.width):
             raise InputError(f"{path}: image is {img.shape[1]}x{img.shape[0]}, the calibration says "
                              f"{self.log.camera.width}x{self.log.camera.height}")

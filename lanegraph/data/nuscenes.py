@@ -32,6 +32,7 @@ from lanegraph.geometry.rigid_transform import (
     rotation_from_quaternion,
 )
 from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.input_files import check_regular_file, read_image_bgr, read_json_file
 
 CHANNEL = "CAM_FRONT"
 TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose", "log", "scene",
@@ -58,6 +59,8 @@ def check_nuscenes_root(dataroot: str | Path, version: str) -> None:
     if missing:
         raise InputError(f"{root / version}: {len(missing)} metadata table(s) missing, e.g. {missing[0]} (unpack "
                          f"the {version} metadata archive into {root})")
+    for t in TABLES:  # the devkit opens them itself: a FIFO would hang it, a folder crash it
+        check_regular_file(root / version / f"{t}.json", "nuScenes table")
     if not (root / "maps" / "expansion").is_dir() or not list((root / "maps" / "expansion").glob("*.json")):
         raise InputError(f"{root / 'maps' / 'expansion'}: the map expansion (v1.3) is missing (unpack "
                          f"nuScenes-map-expansion-v1.3.zip into {root / 'maps'})")
@@ -90,9 +93,16 @@ class NuScenesScene:
             if not sd["next"]:
                 break
             sd = nusc.get("sample_data", sd["next"])
+        from lanegraph.data.sequence_format import check_camera_bounds
+
         cal = nusc.get("calibrated_sensor", records[0]["calibrated_sensor_token"])
-        self.camera = Camera(np.asarray(cal["camera_intrinsic"], dtype=np.float64), int(records[0]["width"]),
-                             int(records[0]["height"]), _rigid(cal))
+        where = f"{source.dataroot}: {source.version}: calibrated_sensor {cal.get('token', '?')}"
+        try:
+            camera = Camera(np.asarray(cal["camera_intrinsic"], dtype=np.float64), int(records[0]["width"]),
+                            int(records[0]["height"]), _rigid(cal))
+        except InputError as e:
+            raise InputError(f"{where}: {e}") from None
+        self.camera = check_camera_bounds(camera, where)
         t0 = records[0]["timestamp"]
         self._records = records
         self.frames = [FrameInfo(k, (r["timestamp"] - t0) * 1e-6, _rigid(nusc.get("ego_pose", r["ego_pose_token"])),
@@ -106,11 +116,9 @@ class NuScenesScene:
         import cv2
 
         path = self.image_path(position)
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if img is None:
-            raise InputError(f"{path}: image missing or unreadable (samples/ and sweeps/ of the download go in "
-                             f"{self.source.dataroot})")
-        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        if not path.exists():
+            raise InputError(f"{path}: image missing (samples/ and sweeps/ of the download go in {self.source.dataroot})")
+        return cv2.cvtColor(read_image_bgr(path), cv2.COLOR_BGR2RGB)
 
     def label(self, position: int) -> LaneGraph | None:
         if not self.frames[position].keyframe:
@@ -168,8 +176,6 @@ class NuScenesSource:
 
 def read_split(path: str | Path) -> dict[str, list[str]]:
     """A split file ({"train": [scene names], "val": [...]}), e.g. ../shared/data/splits/nuscenes_stsu.json."""
-    from lanegraph.graph.files import read_json_file
-
     data = read_json_file(path)
     if not isinstance(data, dict):
         raise InputError(f"{path}: expected a JSON object with train/val lists of scene names")

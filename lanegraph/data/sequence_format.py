@@ -10,7 +10,8 @@ DIR/<seq>/images/...
 
 A sequence folder appears only when complete (it is written under a temporary name and renamed),
 so an interrupted ``lanegraph synth`` resumes by skipping the folders that exist. Readers check
-every field and raise :class:`InputError` naming the file, line and field.
+every field and raise :class:`InputError` naming the file, line and field; files are opened through
+:mod:`lanegraph.input_files` (regular files only, strict UTF-8 and JSON, images measured before decoding).
 """
 
 from __future__ import annotations
@@ -31,10 +32,19 @@ from lanegraph.errors import InputError
 from lanegraph.geometry.bev_grid import BEVGrid
 from lanegraph.geometry.camera import Camera
 from lanegraph.geometry.rigid_transform import check_rigid
-from lanegraph.graph.files import read_json_file, read_jsonl_file, write_lane_graphs
+from lanegraph.graph.files import write_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.input_files import (
+    MAX_IMAGE_PIXELS,
+    image_size,
+    read_image_bgr,
+    read_json_file,
+    read_jsonl_file,
+)
 
 FORMAT = "lanegraph-sequences/1"
+#: Largest |K entry| of a camera.json, in pixels: focal lengths and principal points of real cameras are far below.
+MAX_INTRINSIC_PX = 1e6
 
 
 @dataclass(frozen=True)
@@ -113,6 +123,29 @@ def write_dataset_index(root: str | os.PathLike, grid: BEVGrid, splits: dict[str
 
 
 # ---------------------------------------------------------------------------- reading
+def check_camera_bounds(camera: Camera, source: str) -> Camera:
+    """A camera whose K entries are within ±:data:`MAX_INTRINSIC_PX` and whose image is within the pixel limit.
+
+    A finite 1e308 passes :class:`Camera`'s own checks but is no camera: every projection through it overflows.
+    """
+    K = camera.K
+    for (i, j), v in np.ndenumerate(K):
+        if abs(v) > MAX_INTRINSIC_PX:
+            raise InputError(f"{source}: K[{i}][{j}]: {v:g} px is not a camera's (|entries| <= {MAX_INTRINSIC_PX:g} px)")
+    if camera.width * camera.height > MAX_IMAGE_PIXELS:
+        raise InputError(f"{source}: width x height: {camera.width}x{camera.height} is more than the "
+                         f"{MAX_IMAGE_PIXELS / 1e6:.0f} megapixels an image may have")
+    return camera
+
+
+def read_camera_file(path: str | os.PathLike) -> Camera:
+    """A ``camera.json`` (K, width, height, ego_from_cam), its values bounded (:func:`check_camera_bounds`)."""
+    data = read_json_file(path)
+    with np.errstate(over="ignore", invalid="ignore"):  # K's determinant of an absurd K overflows: refused just below
+        camera = Camera.from_dict(data, str(path))
+    return check_camera_bounds(camera, str(path))
+
+
 def _field(obj: dict, key: str, where: str, kind: type | tuple[type, ...]):
     if key not in obj:
         raise InputError(f"{where}: missing field '{key}'")
@@ -135,8 +168,7 @@ class DiskSequence:
         self.name = self.folder.name
         if not self.folder.is_dir():
             raise InputError(f"{self.folder}: sequence folder not found")
-        cam_path = self.folder / "camera.json"
-        self.camera = Camera.from_dict(read_json_file(cam_path), str(cam_path))
+        self.camera = read_camera_file(self.folder / "camera.json")
         frames_path = self.folder / frames_file
         self.frames: list[FrameInfo] = []
         self._images: list[str] = []
@@ -167,24 +199,25 @@ class DiskSequence:
             raise InputError(f"{frames_path}: no frames")
         labels_path = self.folder / "labels.jsonl"
         self._labels: dict[int, LaneGraph] = {}
-        if labels_path.exists():
+        if os.path.lexists(labels_path):  # a link loop or a FIFO there is refused, not taken for "no labels"
             by_index = {f.index: pos for pos, f in enumerate(self.frames)}
+            label_lines: dict[int, int] = {}
             for line_no, obj in read_jsonl_file(labels_path):
                 graph = LaneGraph.from_dict(obj, f"{labels_path}:{line_no}")
                 seq_name, _, idx = graph.sample_id.rpartition("/")
-                if seq_name != self.name or not idx.isdigit() or int(idx) not in by_index:
+                if seq_name != self.name or not idx.isascii() or not idx.isdigit() or int(idx) not in by_index:
                     raise InputError(
                         f"{labels_path}:{line_no}: sample_id: expected '{self.name}/<index of a frame>', got {graph.sample_id!r}")
-                self._labels[by_index[int(idx)]] = graph
+                pos = by_index[int(idx)]
+                if pos in label_lines:  # else the later label would silently replace the earlier
+                    raise InputError(f"{labels_path}:{line_no}: sample_id: {graph.sample_id!r} is labelled twice "
+                                     f"(also line {label_lines[pos]})")
+                label_lines[pos] = line_no
+                self._labels[pos] = graph
 
     def image(self, position: int) -> np.ndarray:
         path = self.folder / self._images[position]
-        data = np.fromfile(path, np.uint8) if path.exists() else None
-        if data is None:
-            raise InputError(f"{path}: image file not found")
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR)
-        if img is None:
-            raise InputError(f"{path}: not a readable image (corrupt or unsupported format)")
+        img = read_image_bgr(path)
         if img.shape[:2] != (self.camera.height, self.camera.width):
             raise InputError(f"{path}: image is {img.shape[1]}x{img.shape[0]} but camera.json says "
                              f"{self.camera.width}x{self.camera.height}")
@@ -193,20 +226,9 @@ class DiskSequence:
     def check_images(self) -> None:
         """Every image present, readable as an image and of the camera's size, from its header alone
         (fast): a run on user data can refuse a bad file before it writes anything."""
-        from PIL import (  # Pillow: installed with torchvision and matplotlib
-            Image,
-            UnidentifiedImageError,
-        )
-
         for name in self._images:
             path = self.folder / name
-            try:
-                with Image.open(path) as img:
-                    size = img.size
-            except FileNotFoundError:
-                raise InputError(f"{path}: image file not found") from None
-            except (UnidentifiedImageError, OSError):
-                raise InputError(f"{path}: not a readable image (corrupt or unsupported format)") from None
+            size = image_size(path)
             if size != (self.camera.width, self.camera.height):
                 raise InputError(f"{path}: image is {size[0]}x{size[1]} but camera.json says "
                                  f"{self.camera.width}x{self.camera.height}")
@@ -241,6 +263,15 @@ def read_dataset_index(root: str | os.PathLike) -> DatasetIndex:
         isinstance(v, list) and all(isinstance(s, str) for s in v) for v in splits.values()
     ):
         raise InputError(f"{path}: splits: expected an object of lists of sequence names")
+    for split, names in splits.items():
+        seen: set[str] = set()
+        for name in names:
+            # A name is one folder inside the dataset: no separators, no "..", nothing hidden (temporary folders).
+            if not name or name.startswith(".") or "/" in name or "\\" in name or "\0" in name:
+                raise InputError(f"{path}: splits.{split}: {name!r} is not a sequence folder name")
+            if name in seen:  # its samples would count twice in training or in the scores
+                raise InputError(f"{path}: splits.{split}: sequence {name!r} is listed twice")
+            seen.add(name)
     return DatasetIndex(root, grid, splits)
 
 

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 from typing import Iterator
@@ -25,35 +26,52 @@ from lanegraph.geometry.rigid_transform import (
     make_rigid,
     rotation_from_quaternion,
 )
+from lanegraph.input_files import (
+    BULK_LIMIT_BYTES,
+    check_regular_file,
+    check_video_frame_size,
+    read_image_bgr,
+    read_jsonl_file,
+    read_text_file,
+)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 
 
 def _number(value, where: str) -> float:
+    if isinstance(value, bool):
+        raise InputError(f"{where}: expected a number, got {value!r}")
     try:
         x = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{where}: expected a number, got {value!r}") from None
     if not math.isfinite(x):
         raise InputError(f"{where}: expected a finite number, got {value!r}")
     return x
 
 
+def _numbers(value, n: int, where: str) -> list[float]:
+    """A JSON list of ``n`` finite numbers."""
+    if not isinstance(value, list) or len(value) != n:
+        raise InputError(f"{where}: expected a list of {n} numbers, got {value!r}"[:240])
+    return [_number(x, where) for x in value]
+
+
 def read_poses(path: str | Path) -> PoseTrack:
     """A pose file (.csv or .jsonl) as a pose track; one clear error naming the line at fault."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: pose file not found")
+    check_regular_file(path, "pose file")
     times, poses, lines = [], [], []  # lines: each row's line number, for errors
     if path.suffix.lower() == ".csv":
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = csv.DictReader(f)
+        text = read_text_file(path, "pose file", BULK_LIMIT_BYTES)
+        rows = csv.DictReader(io.StringIO(text, newline=""))
+        try:
             fields = rows.fieldnames or []
             matrix = [f"m{i}{j}" for i in range(4) for j in range(4)]
             quat = ["tx", "ty", "tz", "qw", "qx", "qy", "qz"]
             if "timestamp_s" not in fields or not (set(matrix) <= set(fields) or set(quat) <= set(fields)):
                 raise InputError(f"{path}: header must have timestamp_s and either m00..m33 or tx,ty,tz,qw,qx,qy,qz "
-                                 f"(got {', '.join(fields)})")
+                                 f"(got {', '.join(fields)})"[:400])
             for line_no, row in enumerate(rows, start=2):
                 where = f"{path}:{line_no}"
                 times.append(_number(row["timestamp_s"], f"{where}: timestamp_s"))
@@ -65,28 +83,23 @@ def read_poses(path: str | Path) -> PoseTrack:
                     v = [_number(row[k], f"{where}: {k}") for k in quat]
                     poses.append(make_rigid(_rotation(v[3:], where), np.array(v[:3])))
                     _check_pose_row(times, poses, lines, where, "qw,qx,qy,qz")
+        except csv.Error as e:  # e.g. a field longer than the csv module takes
+            raise InputError(f"{path}:{rows.line_num}: malformed CSV ({e})") from None
     else:
-        from lanegraph.graph.files import parse_json
-
-        for line_no, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
-            if not line.strip():
-                continue
+        for line_no, obj in read_jsonl_file(path, "pose file"):
             where = f"{path}:{line_no}"
-            obj = parse_json(line, where)
             if not isinstance(obj, dict) or "timestamp_s" not in obj:
                 raise InputError(f"{where}: expected an object with timestamp_s")
             times.append(_number(obj["timestamp_s"], f"{where}: timestamp_s"))
             lines.append(line_no)
             if "world_from_ego" in obj:
-                m = np.asarray(obj["world_from_ego"], dtype=object)
-                if m.shape != (4, 4):
+                m = obj["world_from_ego"]
+                if not isinstance(m, list) or len(m) != 4:
                     raise InputError(f"{where}: world_from_ego: expected 4x4")
-                poses.append(np.array([[_number(x, f"{where}: world_from_ego") for x in r] for r in m]))
+                poses.append(np.array([_numbers(r, 4, f"{where}: world_from_ego") for r in m]))
             elif "translation" in obj and "rotation" in obj:
-                t = [_number(x, f"{where}: translation") for x in obj["translation"]]
-                q = [_number(x, f"{where}: rotation") for x in obj["rotation"]]
-                if len(t) != 3 or len(q) != 4:
-                    raise InputError(f"{where}: translation needs 3 numbers and rotation 4 (w, x, y, z)")
+                t = _numbers(obj["translation"], 3, f"{where}: translation")
+                q = _numbers(obj["rotation"], 4, f"{where}: rotation (w, x, y, z)")
                 poses.append(make_rigid(_rotation(q, where), np.array(t)))
             else:
                 raise InputError(f"{where}: expected world_from_ego, or translation and rotation")
@@ -123,16 +136,17 @@ def video_frames(path: str | Path, fps: float | None = None) -> Iterator[tuple[f
         if fps is None or fps <= 0:
             raise InputError(f"{path}: an image folder needs --fps (frames per second)")
         for k, f in enumerate(files):
-            img = cv2.imread(str(f), cv2.IMREAD_COLOR)
-            if img is None:
-                raise InputError(f"{f}: not a readable image")
-            yield k / fps, cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+            yield k / fps, cv2.cvtColor(read_image_bgr(f), cv2.COLOR_BGR2RGB)
         return
-    if not path.is_file():
-        raise InputError(f"{path}: video not found")
+    check_regular_file(path, "video")
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         raise InputError(f"{path}: not a video OpenCV can read")
+    try:  # the container's frame size, before a frame is decoded
+        check_video_frame_size(path, cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+    except InputError:
+        cap.release()
+        raise
     rate = fps or cap.get(cv2.CAP_PROP_FPS)
     if not rate or rate <= 0:
         raise InputError(f"{path}: the video has no frame rate; pass --fps")
@@ -151,8 +165,7 @@ def video_frames(path: str | Path, fps: float | None = None) -> Iterator[tuple[f
 
 
 def read_camera(path: str | Path):
-    """camera.json (docs/design.md §4.2: K, width, height, ego_from_cam) → Camera."""
-    from lanegraph.geometry.camera import Camera
-    from lanegraph.graph.files import read_json_file
+    """camera.json (docs/design.md §4.2: K, width, height, ego_from_cam) → Camera, its values bounded."""
+    from lanegraph.data.sequence_format import read_camera_file
 
-    return Camera.from_dict(read_json_file(path), str(path))
+    return read_camera_file(path)

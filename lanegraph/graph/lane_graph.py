@@ -9,6 +9,7 @@ The JSON object of docs/design.md §4.1 is :meth:`LaneGraph.to_dict` / :meth:`La
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,6 +21,15 @@ from lanegraph.geometry.bezier import evaluate_bezier
 
 N_CONTROL_POINTS = 3
 _KNOWN_KEYS = {"sample_id", "frame", "lanes", "edges"}
+_LANE_KEYS = ("control_points", "score", "polyline")
+#: Largest |x| or |z| (metres) a read lane graph may have: a coordinate beyond it is no road in view, but a broken file.
+MAX_COORDINATE_M = 1e6
+
+
+def _near_miss(key: str, known) -> str | None:
+    """The format key that ``key`` looks like a misspelling of (e.g. ``edge`` → ``edges``), if any."""
+    close = difflib.get_close_matches(key.lower().replace("-", "_").replace(" ", "_"), sorted(known), n=1, cutoff=0.8)
+    return close[0] if close and close[0] != key else None
 
 
 @dataclass(eq=False)
@@ -156,10 +166,21 @@ class LaneGraph:
         lanes = data["lanes"]
         if not isinstance(lanes, list):
             raise InputError(f"{where}: lanes: expected a list")
+        # Other top-level keys are kept as extras (§4.1), but one that looks like a misspelt format key
+        # would silently leave that field at its default.
+        for key in data:
+            meant = None if key in _KNOWN_KEYS or not isinstance(key, str) else _near_miss(key, _KNOWN_KEYS)
+            if meant:
+                raise InputError(f"{where}: {key}: unknown key (did you mean {meant!r}?)")
         cps, scores, polylines = [], [], []
         for k, lane in enumerate(lanes):
             if not isinstance(lane, dict) or "control_points" not in lane:
                 raise InputError(f"{where}: lanes[{k}]: expected an object with 'control_points'")
+            unknown = [key for key in lane if key not in _LANE_KEYS]
+            if unknown:  # a lane has no extras: a misspelt score must not default to 1
+                meant = _near_miss(str(unknown[0]), _LANE_KEYS)
+                raise InputError(f"{where}: lanes[{k}].{unknown[0]}: unknown key "
+                                 + (f"(did you mean {meant!r}?)" if meant else f"(a lane has {', '.join(_LANE_KEYS)})"))
             cp = _numbers(lane["control_points"], f"{where}: lanes[{k}].control_points", (N_CONTROL_POINTS, 2))
             score = lane.get("score", 1.0)
             if not _is_number(score) or not 0.0 <= score <= 1.0:
@@ -244,11 +265,16 @@ class LaneGraph:
 
 
 def _is_number(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int beyond a float's range
+        return False
 
 
 def _numbers(value: object, where: str, shape: tuple[int | None, int]) -> np.ndarray:
-    """A nested list of finite numbers of ``shape`` (None = any length ≥ 1) → array, or InputError."""
+    """A nested list of finite numbers within ±:data:`MAX_COORDINATE_M` of ``shape`` (None = any length ≥ 1) → array."""
     rows, cols = shape
     want = f"{rows if rows is not None else 'M'} points [x, z]"
     if not isinstance(value, list) or (rows is not None and len(value) != rows) or not value:
@@ -259,4 +285,6 @@ def _numbers(value: object, where: str, shape: tuple[int | None, int]) -> np.nda
         for v in row:
             if not _is_number(v):
                 raise InputError(f"{where}: expected finite numbers, got {v!r}")
+            if abs(v) > MAX_COORDINATE_M:
+                raise InputError(f"{where}: {v!r} is no road coordinate (|x|, |z| <= {MAX_COORDINATE_M:g} m)")
     return np.asarray(value, dtype=np.float64)

@@ -6,10 +6,12 @@ from pathlib import Path
 
 import torch
 
+from lanegraph.atomic_files import check_can_create
 from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, cached_sequences, open_sequences
+from lanegraph.errors import InputError
 from lanegraph.graph.files import write_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.inference.predict import PostMergeThresholds, predict_dataset
+from lanegraph.inference.predict import PostMergeThresholds, no_samples_error, predict_dataset
 from lanegraph.metrics.score import score_graphs
 from lanegraph.models.checkpoint import load_model
 
@@ -26,13 +28,19 @@ def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", p
     sequence are left out. ``method`` "model" gives them all to the model;
     "postmerge" predicts each frame alone and merges the graphs (the paper's PostMerge baseline, for
     single-frame models). Predictions (every query, every pair) go to ``predictions_out`` as JSON
-    Lines when given.
+    Lines when given. A split without a labelled frame is refused (scores of nothing would read as 0).
     """
+    if predictions_out is not None:  # found out now, not after the whole evaluation
+        if Path(predictions_out).suffix != ".jsonl":
+            raise InputError(f"--predictions {predictions_out}: expected a .jsonl file (JSON Lines, one graph a line)")
+        check_can_create(predictions_out)
     model, config, _ = load_model(checkpoint)
     d = config.data
     past, future = d.past if past is None else past, d.future if future is None else future
     spacing_s = d.eval_spacing_s if spacing_s is None else spacing_s
     seqs = cached_sequences(open_sequences(data, split, limit))  # each frame read or rendered once
+    if not len(LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))):
+        raise no_samples_error(data, split, len(seqs), "labelled frame to evaluate", limit)
     result, preds = evaluate_model(model, seqs, past, future, spacing_s, method, postmerge_thresholds, progress)
     if predictions_out is not None:
         write_lane_graphs(predictions_out, preds)

@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -171,6 +172,25 @@ def open_prediction_input(path: str | Path, split: str | None = None) -> list:
                      "poses.jsonl (an image folder)")
 
 
+def no_samples_error(data: str | Path, split: str | None, sequences: int, what: str,
+                     limit: int | None = None) -> InputError:
+    """The refusal of a dataset (split) that yields no sample — rather than metrics of nothing: one line
+    naming the split, what it has and what the dataset holds. ``what`` is the missing thing, e.g.
+    "labelled frame to evaluate"."""
+    from lanegraph.data.sequence_format import read_dataset_index
+
+    spec = str(data)
+    where = f"split {split!r}" if split is not None else "the input"
+    limited = f" (--limit {limit})" if limit is not None else ""
+    has = f" in its {sequences} sequence(s){limited}" if sequences else f": it has no sequence{limited}"
+    holds = ""
+    if not spec.startswith("synthetic:") and (Path(spec) / "dataset.json").is_file():
+        splits = read_dataset_index(spec).splits
+        holds = "; the dataset holds " + (", ".join(f"{name}: {len(names)} sequence(s)" for name, names in splits.items())
+                                          or "no split")
+    return InputError(f"{spec}: {where} has no {what}{has}{holds}")
+
+
 def reference_positions(seq, every: int | None = None) -> list[int]:
     """Frames to predict: every ``every``-th frame if given, else the keyframes (all frames if none is one)."""
     if every is not None:
@@ -181,6 +201,29 @@ def reference_positions(seq, every: int | None = None) -> list[int]:
     return keys or list(range(len(seq.frames)))
 
 
+# What ``lanegraph predict`` writes in its output folder (either kind of input): predictions.jsonl is
+# moved into place last, so that it exists only where the run that wrote it completed.
+PREDICTIONS, PICTURES, OVERLAY = "predictions.jsonl", "pictures", "overlay.mp4"
+OUTPUTS = [PICTURES, OVERLAY, PREDICTIONS]
+
+
+def start_clean(out: Path) -> None:
+    """Remove an earlier ``predict`` run's outputs from ``out`` (its predictions.jsonl first: without it
+    nothing there looks complete), so that the folder never mixes two runs. Only what predict writes
+    goes: other files, and other files in ``pictures/``, stay."""
+    from lanegraph.atomic_files import check_can_create
+
+    check_can_create(out, folder=True)
+    (out / PREDICTIONS).unlink(missing_ok=True)
+    (out / OVERLAY).unlink(missing_ok=True)
+    (out / ".overlay.partial.mp4").unlink(missing_ok=True)  # the overlay in the making of earlier versions
+    if (out / PICTURES).is_dir():
+        for f in (out / PICTURES).glob("*.png"):
+            f.unlink()
+        with contextlib.suppress(OSError):  # kept where it holds something else
+            (out / PICTURES).rmdir()
+
+
 def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str | Path, past: int | None = None,
                    future: int | None = None, spacing_s: float | None = None, method: str = "model",
                    every: int | None = None, max_pictures: int = 50, split: str | None = None,
@@ -188,8 +231,12 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     """``lanegraph predict``: lane graphs (``predictions.jsonl``) and pictures (``pictures/``) in ``out_dir``.
 
     Frame spacing defaults to the checkpoint's evaluation setting. Where the input has labels, the
-    predictions are also scored (returned under ``metrics``).
+    predictions are also scored (returned under ``metrics``). An earlier run's outputs in ``out_dir``
+    are removed when this one starts writing (:func:`start_clean`); this run's are written in
+    ``out_dir/.predict.partial`` and moved into place at the end, predictions.jsonl last — a run that
+    fails or is killed leaves no predictions.jsonl.
     """
+    from lanegraph.atomic_files import move_into_place, staging_folder
     from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
     from lanegraph.graph.files import write_lane_graphs
     from lanegraph.metrics.score import score_graphs
@@ -208,27 +255,31 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
         if hasattr(seq, "check_images"):  # files on disk: refuse a bad image before anything is written
             seq.check_images()
     ds = LaneGraphDataset(seqs, sampling, positions=[reference_positions(s, every) for s in seqs])
+    if not len(ds):
+        raise no_samples_error(input_path, split, len(seqs), "frame to predict")
     out = Path(out_dir)
-    pictures = out / "pictures"
-    pictures.mkdir(parents=True, exist_ok=True)
+    start_clean(out)
     preds, truths = [], []
     step = max(1, int(np.ceil(len(ds) / max_pictures))) if max_pictures > 0 else 0
     written, short = 0, 0
-    for i, pred in enumerate(predict_dataset(model, ds, method, progress=progress)):
-        sample, graph = pred.sample, pred.graph
-        short += sample.missing > 0  # the model runs on the frames it has
-        preds.append(graph)
-        truth = None
-        if sample.labelled:
-            truth = sample.truth()
-            truths.append((truth, graph))
-        if step and i % step == 0 and written < max_pictures:
-            seq = seqs[ds.index[i][0]]
-            picture = prediction_picture(sample.reference_image(), seq.camera, graph, truth, sample.sample_id)
-            write_picture(pictures / f"{sample.sample_id.replace('/', '_')}.png", picture)
-            written += 1
-    write_lane_graphs(out / "predictions.jsonl", preds)
-    result = {"samples": len(preds), "pictures": written, "predictions": str(out / "predictions.jsonl"),
+    with staging_folder(out, "predict") as staging:
+        (staging / PICTURES).mkdir()
+        for i, pred in enumerate(predict_dataset(model, ds, method, progress=progress)):
+            sample, graph = pred.sample, pred.graph
+            short += sample.missing > 0  # the model runs on the frames it has
+            preds.append(graph)
+            truth = None
+            if sample.labelled:
+                truth = sample.truth()
+                truths.append((truth, graph))
+            if step and i % step == 0 and written < max_pictures:
+                seq = seqs[ds.index[i][0]]
+                picture = prediction_picture(sample.reference_image(), seq.camera, graph, truth, sample.sample_id)
+                write_picture(staging / PICTURES / f"{sample.sample_id.replace('/', '_')}.png", picture)
+                written += 1
+        write_lane_graphs(staging / PREDICTIONS, preds)
+        move_into_place(staging, out, OUTPUTS)
+    result = {"samples": len(preds), "pictures": written, "predictions": str(out / PREDICTIONS),
               "frames": {"past": sampling.past, "future": sampling.future, "spacing_s": sampling.spacing_s},
               "method": method, "samples_with_missing_frames": short}
     if truths:

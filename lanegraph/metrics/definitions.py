@@ -9,11 +9,42 @@ from __future__ import annotations
 
 import numpy as np
 
+from lanegraph.errors import InputError
 from lanegraph.geometry.bezier import bernstein_basis
 
 THRESHOLDS = np.linspace(0.01, 0.10, 10)  # normalised-BEV distances at which points count as matched
 N_POINTS = 100  # samples per curve, t = k / 99
 CURVE_BASIS = bernstein_basis(3, np.linspace(0.0, 1.0, N_POINTS))  # (100, 3): control points (3, 2) → points (100, 2)
+# Lanes per sample (predicted or ground truth) the metrics score; a real lane graph has tens. Matching is
+# quadratic in the lanes (every prediction is compared with every lane), so a sample above the limit is
+# refused rather than scored (docs/metrics.md, "Limits").
+MAX_LANES_PER_SAMPLE = 500
+# At most this many (prediction, lane) pairs have their 100 × 100 point distances formed at once (20 MB of
+# float64, a few times that with the temporaries), so memory stays bounded whatever the lanes; blocks give
+# the numbers one block would, pair by pair (and blocks that fit the caches are faster than one large one).
+PAIRS_PER_BLOCK = 256
+
+
+def check_lane_count(n_lanes: int, sample_id: str, source: str) -> None:
+    """Refuse a sample of more than MAX_LANES_PER_SAMPLE lanes: one InputError naming ``source`` and the sample."""
+    if n_lanes > MAX_LANES_PER_SAMPLE:
+        raise InputError(f"{source}: sample {sample_id!r} has {n_lanes} lanes, above the limit of "
+                         f"{MAX_LANES_PER_SAMPLE} lanes per sample that the metrics score (docs/metrics.md)")
+
+
+def row_blocks(n_rows: int, per_row: int, scale: int = 1) -> list[slice]:
+    """Consecutive slices of ``n_rows`` rows of ``per_row`` pairs each, at most ``scale`` × PAIRS_PER_BLOCK
+    pairs a slice (at least one row; ``scale`` for what costs less memory a pair than 100 × 100 distances)."""
+    step = max(1, scale * PAIRS_PER_BLOCK // max(per_row, 1))
+    return [slice(i, min(i + step, n_rows)) for i in range(0, n_rows, step)]
+
+
+def pair_blocks(n_a: int, n_b: int) -> list[tuple[slice, slice]]:
+    """Blocks (rows of a, rows of b) that cover the n_a × n_b pairs once, each of at most PAIRS_PER_BLOCK
+    pairs: all of b at once where that fits."""
+    cols = row_blocks(n_b, 1)
+    width = cols[0].stop - cols[0].start if cols else 1
+    return [(rows, c) for rows in row_blocks(n_a, width) for c in cols]
 
 
 def summarize(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, detected: int, gt_lanes: int, c_tp: int, c_fp: int,

@@ -34,15 +34,23 @@ Definition (docs/metrics.md, "C-F (edges)"):
    not found, FP as said. A sample without ground-truth lanes makes every predicted edge an FP.
 5. Summed over the dataset: C-P = TP/(TP + FP + 1e-4), C-R = TP/(TP + FN + 1e-4),
    C-F = 2·C-P·C-R/(C-P + C-R + 0.001) — the epsilons of :func:`~lanegraph.metrics.definitions.summarize`.
+
+A ground truth whose super-lane has more than :data:`MAX_CHAIN_LANES` pieces is refused (step 3 makes
+every run of a chain a candidate), like a sample above the lane limit (docs/metrics.md, "Limits").
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from lanegraph.errors import InputError
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.definitions import CURVE_BASIS
+from lanegraph.metrics.definitions import CURVE_BASIS, N_POINTS, check_lane_count, pair_blocks, row_blocks
+
+# Lanes continuing one another in one chain (a super-lane) that C-F (edges) scores: every run of consecutive
+# pieces is a candidate, so the work grows with the cube of a chain's length; a real chain has a few pieces.
+MAX_CHAIN_LANES = 64
 
 
 def _nearest_distances(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,8 +58,8 @@ def _nearest_distances(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.nda
     each curve of b, (P, G, n), and from each point of b to the nearest point of each curve of a, (P, G, m)."""
     a, b = a[:, None], b[None]
     d2 = (a**2).sum(-1)[..., :, None] + (b**2).sum(-1)[..., None, :] - 2.0 * a @ np.swapaxes(b, -1, -2)
-    d = np.sqrt(np.maximum(d2, 0.0))  # (P, G, n, m)
-    return d.min(axis=-1), d.min(axis=-2)
+    np.maximum(d2, 0.0, out=d2)  # (P, G, n, m)
+    return np.sqrt(d2.min(axis=-1)), np.sqrt(d2.min(axis=-2))  # the roots of the minima: as the minima of the roots
 
 
 def _tangents(cp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,23 +72,37 @@ def _tangents(cp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return start, end
 
 
-def super_lanes(gt: LaneGraph, joint_angle_deg: float = 30.0) -> tuple[list[list[int]], list[bool], np.ndarray, set]:
+def super_lanes(gt: LaneGraph, joint_angle_deg: float = 30.0,
+                source: str = "ground truth") -> tuple[list[list[int]], list[bool], np.ndarray, set]:
     """Ground truth → (super-lanes as lists of lane indices in chain order, whether each is a ring (its
     last piece continues into its first), the super-lane of every lane (G,), super-edges as a set of
-    (s, t) super-lane pairs), as step 2 of the module docstring says."""
+    (s, t) super-lane pairs), as step 2 of the module docstring says. A super-lane of more than
+    :data:`MAX_CHAIN_LANES` pieces is refused (InputError naming ``source`` and the sample)."""
+    groups, rings, of, codes = _super_lanes(gt, joint_angle_deg, source)
+    n = max(len(groups), 1)
+    return groups, rings, of, {(int(c // n), int(c % n)) for c in codes}
+
+
+def check_chains(gt: LaneGraph, joint_angle_deg: float = 30.0, source: str = "ground truth") -> None:
+    """Refuse a ground truth with a super-lane of more than :data:`MAX_CHAIN_LANES` pieces: one InputError
+    naming ``source`` and the sample."""
+    _super_lanes(gt, joint_angle_deg, source)
+
+
+def _super_lanes(gt: LaneGraph, joint_angle_deg: float, source: str) -> tuple[list[list[int]], list[bool], np.ndarray,
+                                                                                np.ndarray]:
+    """:func:`super_lanes` with the super-edges as sorted distinct codes s · S + t (S super-lanes): arrays,
+    not sets of tuples, as a sample may list up to G² edges."""
     n = len(gt)
-    edges = {(int(a), int(b)) for a, b in gt.edges if a != b}
-    succ: dict[int, set] = {}
-    pred: dict[int, set] = {}
-    for a, b in edges:
-        succ.setdefault(a, set()).add(b)
-        pred.setdefault(b, set()).add(a)
+    e = gt.edges[gt.edges[:, 0] != gt.edges[:, 1]]
+    codes = np.unique(e[:, 0] * max(n, 1) + e[:, 1])  # distinct edges in (a, b) order
+    ea, eb = codes // max(n, 1), codes % max(n, 1)
+    n_succ, n_pred = np.bincount(ea, minlength=n), np.bincount(eb, minlength=n)
     start, end = _tangents(gt.control_points)
     cos_limit = np.cos(np.radians(joint_angle_deg))
     nxt = {}  # chain successor: at most one per lane, and each lane has at most one chain predecessor
-    for a, b in sorted(edges):
-        if len(succ[a]) != 1 or len(pred[b]) != 1:
-            continue
+    single = (n_succ[ea] == 1) & (n_pred[eb] == 1)  # at most one such edge per lane
+    for a, b in zip(ea[single].tolist(), eb[single].tolist()):
         u, v = end[a], start[b]
         nu, nv = np.linalg.norm(u), np.linalg.norm(v)
         if nu > 1e-9 and nv > 1e-9 and float(u @ v) / (nu * nv) > cos_limit:  # angle < joint_angle_deg
@@ -96,10 +118,14 @@ def super_lanes(gt: LaneGraph, joint_angle_deg: float = 30.0) -> tuple[list[list
             of[k] = len(groups)
             run.append(k)
             k = nxt.get(k)
+        if len(run) > MAX_CHAIN_LANES:
+            raise InputError(f"{source}: sample {gt.sample_id!r}: {len(run)} lanes continue one another in one chain, "
+                             f"above the limit of {MAX_CHAIN_LANES} that C-F (edges) scores (docs/metrics.md)")
         groups.append(run)
     rings = [len(g) > 1 and nxt.get(g[-1]) == g[0] for g in groups]
-    s_edges = {(int(of[a]), int(of[b])) for a, b in edges if of[a] != of[b]}
-    return groups, rings, of, s_edges
+    sa, sb = of[ea], of[eb]
+    apart = sa != sb
+    return groups, rings, of, np.unique(sa[apart] * max(len(groups), 1) + sb[apart])
 
 
 def _runs(group: list[int], ring: bool) -> list[list[int]]:
@@ -125,47 +151,60 @@ class EdgeMetrics:
     def assign(self, pred: LaneGraph, gt: LaneGraph) -> tuple[np.ndarray, np.ndarray, list[list[int]], set]:
         """(kept prediction indices (P,), the super-lane of each kept prediction or −1 (P,), super-lanes,
         super-edges) for one sample."""
+        kept, where, groups, codes = self._assign(pred, gt)
+        n = max(len(groups), 1)
+        return kept, where, groups, {(int(c // n), int(c % n)) for c in codes}
+
+    def _assign(self, pred: LaneGraph, gt: LaneGraph) -> tuple[np.ndarray, np.ndarray, list[list[int]], np.ndarray]:
+        """:meth:`assign` with the super-edges as codes (:func:`_super_lanes`)."""
+        check_lane_count(len(pred), pred.sample_id, "predictions")
+        check_lane_count(len(gt), gt.sample_id, "ground truth")
         kept = np.nonzero(pred.scores > self.exist_thresh)[0]
-        groups, rings, of, s_edges = super_lanes(gt, self.joint_angle_deg)
+        groups, rings, of, s_codes = _super_lanes(gt, self.joint_angle_deg, "ground truth")
         where = np.full(len(kept), -1)
-        if len(kept) and len(gt):
-            pp = CURVE_BASIS @ self.grid.normalized_from_metric(pred.control_points[kept])  # (P, 100, 2)
-            gp = CURVE_BASIS @ self.grid.normalized_from_metric(gt.control_points)  # (G, 100, 2)
-            a2b, b2a = _nearest_distances(pp, gp)  # (P, G, 100) each
-            cost = [(a2b.mean(-1) + b2a.mean(-1)) / 2]  # (P, G): every lane on its own
-            owner = [of]
+        if not (len(kept) and len(gt)):
+            return kept, where, groups, s_codes
+        pp = CURVE_BASIS @ self.grid.normalized_from_metric(pred.control_points[kept])  # (P, 100, 2)
+        gp = CURVE_BASIS @ self.grid.normalized_from_metric(gt.control_points)  # (G, 100, 2)
+        n_g = len(gt)
+        # Predictions in blocks whose distances to every lane fit in memory (a run needs all of its lanes);
+        # each prediction's nearest candidate is kept as the candidates come (the first of equals, as argmin).
+        for rows in row_blocks(len(kept), n_g, scale=64):  # (p, G, 100) twice: 1.6 kB a pair
+            p = pp[rows]
+            a2b, b2a = np.empty((len(p), n_g, N_POINTS)), np.empty((len(p), n_g, N_POINTS))
+            for r, c in pair_blocks(len(p), n_g):
+                a2b[r, c], b2a[r, c] = _nearest_distances(p[r], gp[c])
+            cost = (a2b.mean(-1) + b2a.mean(-1)) / 2  # (p, G): every lane on its own
+            best = cost.argmin(axis=1)
+            best_cost, owner = cost[np.arange(len(p)), best], of[best]
             for s, (group, ring) in enumerate(zip(groups, rings)):
                 for run in _runs(group, ring):
-                    d = (a2b[:, run].min(axis=1).mean(-1) + b2a[:, run].mean(axis=(1, 2))) / 2  # (P,)
-                    cost.append(d[:, None])
-                    owner.append(np.array([s]))
-            cost_all, owner_all = np.concatenate(cost, axis=1), np.concatenate(owner)
-            best = cost_all.argmin(axis=1)
-            ok = cost_all[np.arange(len(kept)), best] <= self.gate
-            where[ok] = owner_all[best[ok]]
-        return kept, where, groups, s_edges
+                    d = (a2b[:, run].min(axis=1).mean(-1) + b2a[:, run].mean(axis=(1, 2))) / 2  # (p,)
+                    nearer = d < best_cost
+                    best_cost[nearer], owner[nearer] = d[nearer], s
+            ok = best_cost <= self.gate
+            where[rows][ok] = owner[ok]
+        return kept, where, groups, s_codes
 
     def update(self, pred: LaneGraph, gt: LaneGraph) -> None:
         """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres)."""
+        kept, where, groups, s_codes = self._assign(pred, gt)
         self.samples += 1
-        kept, where, _, s_edges = self.assign(pred, gt)
+        n_s = max(len(groups), 1)
         pos = np.full(len(pred), -1)
         pos[kept] = np.arange(len(kept))
-        pairs = set()
-        for (a, b), p in zip(pred.edges, pred.edge_scores):
-            if a != b and p > self.assoc_thresh and pos[a] >= 0 and pos[b] >= 0:
-                pairs.add((int(pos[a]), int(pos[b])))
-        found = set()
-        for a, b in pairs:
-            sa, sb = int(where[a]), int(where[b])
-            if sa >= 0 and sb >= 0 and sa == sb:
-                continue  # a link inside one super-lane: duplicates or pieces of one lane
-            if sa >= 0 and sb >= 0 and (sa, sb) in s_edges:
-                found.add((sa, sb))
-            else:
-                self.fp += 1
+        a, b = pred.edges[:, 0], pred.edges[:, 1]
+        use = (a != b) & (pred.edge_scores > self.assoc_thresh) & (pos[a] >= 0) & (pos[b] >= 0)
+        pairs = np.unique(pos[a[use]] * max(len(kept), 1) + pos[b[use]])  # distinct (i, j): an edge listed twice is one
+        sa, sb = where[pairs // max(len(kept), 1)], where[pairs % max(len(kept), 1)]
+        both = (sa >= 0) & (sb >= 0)
+        inside = both & (sa == sb)  # a link inside one super-lane: duplicates or pieces of one lane, ignored
+        code = sa * n_s + sb
+        hit = both & ~inside & np.isin(code, s_codes)
+        found = np.unique(code[hit])
+        self.fp += int((~inside & ~hit).sum())
         self.tp += len(found)
-        self.fn += len(s_edges) - len(found)
+        self.fn += len(s_codes) - len(found)
 
     def counters(self) -> list[float]:
         """(tp, fp, fn, samples): the counters of several sample sets add up to those of their union, and

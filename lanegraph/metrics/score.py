@@ -6,7 +6,8 @@ import numpy as np
 
 from lanegraph.errors import InputError
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.edges import EdgeMetrics, summarize_edge_counters
+from lanegraph.metrics.definitions import check_lane_count
+from lanegraph.metrics.edges import EdgeMetrics, check_chains, summarize_edge_counters
 from lanegraph.metrics.strict import StrictMetrics
 from lanegraph.metrics.stsu import STSUMetrics, summarize_counters
 
@@ -22,27 +23,34 @@ def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float
     under ``"edges"``) over samples matched by id.
 
     A GT sample missing from ``pred`` counts as predicting nothing; a predicted sample absent from
-    ``gt`` (or any duplicate sample id) is an error. ``"sequence_mean"`` holds the mean over sequences
-    of each sequence's own M-F, Detect, C-F and C-F (edges) (0 for no sequences). ``per_sequence`` adds
+    ``gt`` (or any duplicate sample id) is an error, and so is a sample beyond the metrics' limits
+    (:data:`~lanegraph.metrics.definitions.MAX_LANES_PER_SAMPLE` lanes,
+    :data:`~lanegraph.metrics.edges.MAX_CHAIN_LANES` in a chain; docs/metrics.md), before any sample is
+    scored. ``"sequence_mean"`` holds the mean over sequences of each sequence's own M-F, Detect, C-F and
+    C-F (edges) (0 for no sequences). ``per_sequence`` adds
     ``"per_sequence"``: {sequence: :meth:`STSUMetrics.counters`} (for resampling sequences,
     :mod:`lanegraph.metrics.bootstrap`) and ``"per_sequence_edges"``: {sequence: :meth:`EdgeMetrics.counters`}."""
+    metrics = STSUMetrics(exist_thresh, assoc_thresh)
+    strict = StrictMetrics(exist_thresh, assoc_thresh)
+    edges = EdgeMetrics(exist_thresh, assoc_thresh)
+    # Every sample is checked before any is scored: one too large is refused at once, by file and id.
     by_id: dict[str, LaneGraph] = {}
     for g in pred:
         if g.sample_id in by_id:
             raise InputError(f"{pred_source}: sample_id {g.sample_id!r} appears twice")
+        check_lane_count(len(g), g.sample_id, pred_source)
         by_id[g.sample_id] = g
     gt_ids = set()
     for g in gt:
         if g.sample_id in gt_ids:
             raise InputError(f"{gt_source}: sample_id {g.sample_id!r} appears twice")
+        check_lane_count(len(g), g.sample_id, gt_source)
+        check_chains(g, edges.joint_angle_deg, gt_source)
         gt_ids.add(g.sample_id)
     extra = [k for k in by_id if k not in gt_ids]
     if extra:
         raise InputError(f"{pred_source}: sample_id {extra[0]!r} is not in {gt_source}" +
                          (f" (and {len(extra) - 1} more)" if len(extra) > 1 else ""))
-    metrics = STSUMetrics(exist_thresh, assoc_thresh)
-    strict = StrictMetrics(exist_thresh, assoc_thresh)
-    edges = EdgeMetrics(exist_thresh, assoc_thresh)
     # Each sequence's counters are what its samples added to the dataset-wide ones (integer counts held as
     # floats, so the differences are exact): no sample is scored twice.
     groups: dict[str, np.ndarray] = {}

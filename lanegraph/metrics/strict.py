@@ -24,14 +24,28 @@ from scipy.optimize import linear_sum_assignment
 
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.definitions import CURVE_BASIS, N_POINTS, THRESHOLDS, summarize
+from lanegraph.metrics.definitions import (
+    CURVE_BASIS,
+    N_POINTS,
+    THRESHOLDS,
+    check_lane_count,
+    pair_blocks,
+    summarize,
+)
 
 
 def _nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Nearest-point distances a→b and b→a for point sets (..., 100, 2) paired along the leading axes."""
     d2 = (a**2).sum(-1)[..., :, None] + (b**2).sum(-1)[..., None, :] - 2.0 * a @ np.swapaxes(b, -1, -2)
-    d = np.sqrt(np.maximum(d2, 0.0))
-    return d.min(axis=-1), d.min(axis=-2)
+    np.maximum(d2, 0.0, out=d2)
+    # The root of the nearest squared distance, not the nearest of all roots: the same numbers (sqrt is
+    # monotonic, correctly rounded), at 2 · 100 roots a pair instead of 100 × 100.
+    return np.sqrt(d2.min(axis=-1)), np.sqrt(d2.min(axis=-2))
+
+
+def _codes(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Index pairs (E, 2) of n lanes → one integer each, i · n + j."""
+    return pairs[:, 0].astype(np.int64) * n + pairs[:, 1]
 
 
 class StrictMetrics:
@@ -47,6 +61,9 @@ class StrictMetrics:
         self.c_tp = self.c_fp = self.c_fn = 0
 
     def update(self, pred: LaneGraph, gt: LaneGraph) -> None:
+        """Add one sample; a graph above :data:`~lanegraph.metrics.definitions.MAX_LANES_PER_SAMPLE` lanes is refused."""
+        check_lane_count(len(pred), pred.sample_id, "predictions")
+        check_lane_count(len(gt), gt.sample_id, "ground truth")
         self.samples += 1
         kept = np.nonzero(pred.scores > self.exist_thresh)[0]
         n_p, n_g = len(kept), len(gt)
@@ -55,12 +72,21 @@ class StrictMetrics:
         gp = CURVE_BASIS @ self.grid.normalized_from_metric(gt.control_points)  # (G, 100, 2)
         match = np.full(n_p, -1)
         if n_p and n_g:
-            a2b, b2a = _nearest(pp[:, None], gp[None])  # (P, G, 100) each
-            cost = (a2b.mean(-1) + b2a.mean(-1)) / 2
+            # The (P, G) cost in blocks of pairs, so that memory stays bounded; one block keeps its distances.
+            cost = np.empty((n_p, n_g))
+            blocks = pair_blocks(n_p, n_g)
+            for rows, cols in blocks:
+                a2b, b2a = _nearest(pp[rows, None], gp[None, cols])  # (p, g, 100) each
+                cost[rows, cols] = (a2b.mean(-1) + b2a.mean(-1)) / 2
             rows, cols = linear_sum_assignment(cost)
             ok = cost[rows, cols] <= self.gate
             match[rows[ok]] = cols[ok]
-            a2b, b2a = a2b[rows[ok], cols[ok]], b2a[rows[ok], cols[ok]]  # (M, 100)
+            if len(blocks) == 1:
+                a2b, b2a = a2b[rows[ok], cols[ok]], b2a[rows[ok], cols[ok]]  # (M, 100)
+            else:  # the matched pairs' distances again, pair by pair
+                pairs = [_nearest(pp[i:i + 1, None], gp[None, j:j + 1]) for i, j in zip(rows[ok], cols[ok])]
+                a2b = np.array([x[0, 0] for x, _ in pairs]).reshape(-1, N_POINTS)
+                b2a = np.array([y[0, 0] for _, y in pairs]).reshape(-1, N_POINTS)
             tp = (a2b[..., None] < THRESHOLDS).sum(axis=(0, 1))
             self.tp += tp
             self.fp += a2b.size - tp
@@ -69,21 +95,22 @@ class StrictMetrics:
         self.matched += n_matched
         self.fp += N_POINTS * (n_p - n_matched)
         self.fn += N_POINTS * (n_g - n_matched)
-        # Connectivity, i ≠ j only.
-        index = {int(k): pos for pos, k in enumerate(kept)}
-        gt_edges = {(int(a), int(b)) for a, b in gt.edges if a != b}
-        found = set()
-        for (a, b), p in zip(pred.edges, pred.edge_scores):
-            if a == b or p <= self.assoc_thresh or int(a) not in index or int(b) not in index:
-                continue
-            ga, gb = match[index[int(a)]], match[index[int(b)]]
-            if ga >= 0 and gb >= 0 and (int(ga), int(gb)) in gt_edges:
-                if (int(ga), int(gb)) not in found:
-                    self.c_tp += 1
-                    found.add((int(ga), int(gb)))
-            else:
-                self.c_fp += 1
-        self.c_fn += len(gt_edges - found)
+        # Connectivity, i ≠ j only; over arrays of the edges (E may be P²), each pair coded as one integer.
+        gt_codes = np.unique(_codes(gt.edges[gt.edges[:, 0] != gt.edges[:, 1]], n_g))
+        is_kept = np.zeros(len(pred), bool)
+        is_kept[kept] = True
+        match_of = np.full(len(pred), -1)  # every kept predicted lane's matched ground-truth lane, or −1
+        match_of[kept] = match
+        a, b = pred.edges[:, 0], pred.edges[:, 1]
+        e = pred.edges[(a != b) & (pred.edge_scores > self.assoc_thresh) & is_kept[a] & is_kept[b]]
+        ga, gb = match_of[e[:, 0]], match_of[e[:, 1]]
+        both = (ga >= 0) & (gb >= 0)
+        code = _codes(np.stack([ga, gb], axis=1), n_g)
+        hit = both & np.isin(code, gt_codes)
+        found = np.unique(code[hit])  # a ground-truth edge found twice counts once ...
+        self.c_tp += len(found)
+        self.c_fp += int((~hit).sum())  # ... but every predicted edge that is not one is an FP
+        self.c_fn += len(gt_codes) - len(found)
 
     def compute(self) -> dict:
         out = summarize(self.tp, self.fp, self.fn, self.matched, self.gt_lanes, self.c_tp, self.c_fp, self.c_fn,

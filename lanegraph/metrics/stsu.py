@@ -31,7 +31,14 @@ import numpy as np
 
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.definitions import CURVE_BASIS, N_POINTS, THRESHOLDS, summarize
+from lanegraph.metrics.definitions import (
+    CURVE_BASIS,
+    N_POINTS,
+    THRESHOLDS,
+    check_lane_count,
+    row_blocks,
+    summarize,
+)
 
 
 class STSUMetrics:
@@ -48,7 +55,10 @@ class STSUMetrics:
         self.samples = 0
 
     def update(self, pred: LaneGraph, gt: LaneGraph) -> None:
-        """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres)."""
+        """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres).
+        A graph above :data:`~lanegraph.metrics.definitions.MAX_LANES_PER_SAMPLE` lanes is refused."""
+        check_lane_count(len(pred), pred.sample_id, "predictions")
+        check_lane_count(len(gt), gt.sample_id, "ground truth")
         self.samples += 1
         keep = pred.scores > self.exist_thresh
         kept = np.nonzero(keep)[0]
@@ -75,22 +85,25 @@ class STSUMetrics:
             return
         gt_cp = self.grid.normalized_from_metric(gt.control_points)  # (G, 3, 2)
         gt_pts = CURVE_BASIS @ gt_cp  # (G, 100, 2)
-        # Assignment: mean squared distance between control points.
-        cost = ((pred_cp[:, None] - gt_cp[None]) ** 2).sum(-1).mean(-1)  # (P, G)
-        assigned = np.argmin(cost, axis=1)  # (P,)
-        a, b = pred_pts, gt_pts[assigned]  # (P, 100, 2) each
-        # Squared distances of all point pairs through one batched matrix product.
-        d2 = (a**2).sum(-1)[:, :, None] + (b**2).sum(-1)[:, None, :] - 2.0 * a @ b.transpose(0, 2, 1)
-        np.maximum(d2, 0.0, out=d2)
-        pred_to_gt = d2.min(axis=2).ravel()  # squared, (P·100,)
-        gt_to_pred = d2.min(axis=1).ravel()
-        # Counts per threshold without a (points × thresholds) array: how many thresholds each distance beats.
+        # Assignment: mean squared distance between control points (in blocks of predictions: bounded memory).
+        assigned = np.empty(len(kept), np.int64)  # (P,)
+        for rows in row_blocks(len(kept), n_gt, scale=64):  # 48 bytes a pair
+            cost = ((pred_cp[rows, None] - gt_cp[None]) ** 2).sum(-1).mean(-1)  # (p, G)
+            assigned[rows] = np.argmin(cost, axis=1)
         t2 = THRESHOLDS**2
-        below = np.cumsum(np.bincount(np.searchsorted(t2, pred_to_gt, side="right"), minlength=len(t2) + 1))[:-1]
-        self.tp += below  # d < t
-        self.fp += len(pred_to_gt) - below
-        at_most = np.cumsum(np.bincount(np.searchsorted(t2, gt_to_pred, side="left"), minlength=len(t2) + 1))[:-1]
-        self.fn += len(gt_to_pred) - at_most  # d > t
+        for rows in row_blocks(len(kept), 1):
+            a, b = pred_pts[rows], gt_pts[assigned[rows]]  # (p, 100, 2) each
+            # Squared distances of all point pairs through one batched matrix product.
+            d2 = (a**2).sum(-1)[:, :, None] + (b**2).sum(-1)[:, None, :] - 2.0 * a @ b.transpose(0, 2, 1)
+            np.maximum(d2, 0.0, out=d2)
+            pred_to_gt = d2.min(axis=2).ravel()  # squared, (p·100,)
+            gt_to_pred = d2.min(axis=1).ravel()
+            # Counts per threshold without a (points × thresholds) array: how many thresholds each distance beats.
+            below = np.cumsum(np.bincount(np.searchsorted(t2, pred_to_gt, side="right"), minlength=len(t2) + 1))[:-1]
+            self.tp += below  # d < t
+            self.fp += len(pred_to_gt) - below
+            at_most = np.cumsum(np.bincount(np.searchsorted(t2, gt_to_pred, side="left"), minlength=len(t2) + 1))[:-1]
+            self.fn += len(gt_to_pred) - at_most  # d > t
         self.detected += len(np.unique(assigned))
         # Connectivity.
         gi, gj = assigned[:, None], assigned[None, :]
@@ -98,9 +111,9 @@ class STSUMetrics:
         self.c_tp += int((adj & correct).sum())
         self.c_fp += int((adj & ~correct).sum())
         # A GT edge g → h is found when some pred on g links to some pred on h.
-        on = np.zeros((n_gt, len(kept)), bool)
-        on[assigned, np.arange(len(kept))] = True
-        found = (on.astype(np.int64) @ adj.astype(np.int64) @ on.T.astype(np.int64)) > 0  # (G, G)
+        ii, jj = np.nonzero(adj)
+        found = np.zeros((n_gt, n_gt), bool)
+        found[assigned[ii], assigned[jj]] = True
         self.c_fn += int((gt_adj & ~found).sum())
 
     def compute(self) -> dict:

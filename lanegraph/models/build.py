@@ -12,8 +12,12 @@ from lanegraph.errors import InputError
 
 
 def build_model(cfg: ModelConfig) -> nn.Module:
-    """The model a ModelConfig describes (normalisation layers as ``norm`` / ``backbone_norm`` say)."""
+    """The model a ModelConfig describes (normalisation layers as ``norm`` / ``backbone_norm`` say); sizes
+    beyond :mod:`lanegraph.models.model_size`'s limits are refused before anything is allocated."""
+    from lanegraph.models.model_size import check_model_size
     from lanegraph.models.normalization import replace_batchnorm
+
+    check_model_size(cfg)
 
     if cfg.norm not in ("batch", "group"):
         raise InputError(f"model.norm: expected batch or group, got {cfg.norm!r}")

@@ -2,17 +2,26 @@
 
 ``NAME.safetensors`` holds the tensors (model, and optionally optimizer state flattened to tensors);
 ``NAME.json`` holds the format tag, the full config, metadata (step, metrics, …) and the SHA-256 of
-the safetensors file, so a truncated or tampered pair is refused.
+the safetensors file, so a truncated or tampered pair is refused. A path names the pair by ``NAME``,
+``NAME.json`` or ``NAME.safetensors``; any other dot belongs to the name (``m.v2`` is ``m.v2.json``).
 
-Writing a checkpoint over an existing one stays consistent wherever the writer is killed: the new
-weights go to a pending file ``NAME.<sha256[:16]>.safetensors`` first, then the JSON (the commit
-point) is replaced, then the pending file is renamed over ``NAME.safetensors``. Killed before the
-JSON, the old pair is intact; killed after it, the reader finds the new weights under the pending
-name the JSON's checksum gives. Every step is an atomic write or rename.
+A save is committed as one unit, wherever the writer is killed: the new weights go to a pending
+file ``NAME.safetensors.<sha256[:16]>.pending`` first, then the JSON (the commit point) is
+replaced, then the pending file is renamed over ``NAME.safetensors``. Killed before the JSON, the
+old pair is intact; killed after it, the reader finds the new weights under the pending name the
+JSON's checksum gives. Every step is an atomic write or rename. The next save of that name removes
+what a killed one left (pending files and the atomic writes' temporary files of this name only: no
+name of another checkpoint's files has that form). Loads never write: a checkpoint may lie in a
+read-only place. One writer per name at a time (training's run lock, :mod:`lanegraph.training.run_lock`).
+
+Before a model is built from a checkpoint, its config is checked against the sizes of its tensors
+(:mod:`lanegraph.models.model_size`), so a config asking for a far larger model than the file holds
+is refused before anything is allocated.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -25,19 +34,34 @@ import torch
 from lanegraph.atomic_files import atomic_write_bytes, atomic_write_text
 from lanegraph.config import TrainConfig, config_from_dict, config_to_dict
 from lanegraph.errors import InputError
-from lanegraph.graph.files import read_json_file
+from lanegraph.input_files import read_json_file
 from lanegraph.models.build import build_model
+from lanegraph.models.model_size import check_config_fits_tensors
 
 FORMAT = "lanegraph-checkpoint/1"
+_PICKLE_SUFFIXES = (".pt", ".pth", ".ckpt", ".pkl", ".pickle", ".bin", ".tar")
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+# What the JSON must hold, and of which type (the weights' file name is recorded, but the pair is
+# found by the checkpoint's own name, so that a renamed pair still loads).
+_REQUIRED = (("config", dict, "an object"), ("metadata", dict, "an object"), ("weights", str, "a file name"),
+             ("sha256", str, "a string"))
 
 
 def _paths(path: str | os.PathLike) -> tuple[Path, Path]:
+    """(NAME.safetensors, NAME.json) of a checkpoint given as NAME, NAME.json or NAME.safetensors."""
     p = Path(path)
-    if p.suffix.lower() in (".pt", ".pth", ".ckpt", ".pkl", ".pickle", ".bin", ".tar"):
+    if not p.name:
+        raise InputError(f"{str(path)!r}: expected a checkpoint NAME, NAME.json or NAME.safetensors")
+    if p.suffix.lower() in _PICKLE_SUFFIXES:
         raise InputError(f"{p}: not a lanegraph checkpoint (NAME.json + NAME.safetensors); pickled files such as "
                          "torch.save output are never unpickled here")
-    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
-    return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
+    # Only the pair's own suffixes are stripped: Path.with_suffix would take "m.v2" for "m" (another checkpoint).
+    name = p.name
+    for suffix in (".json", ".safetensors"):
+        if name.endswith(suffix) and len(name) > len(suffix):
+            name = name[: -len(suffix)]
+            break
+    return p.with_name(name + ".safetensors"), p.with_name(name + ".json")
 
 
 def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: TrainConfig, metadata: dict | None = None,
@@ -56,8 +80,9 @@ def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, config: Tra
 
 
 def _pending(weights_path: Path, sha256: str) -> Path:
-    """Where the weights with this checksum wait until they are renamed to ``weights_path``."""
-    return weights_path.with_name(f"{weights_path.stem}.{sha256[:16]}.safetensors")
+    """Where the weights with this checksum wait until they are renamed to ``weights_path``. The name ends
+    in ".pending", never ".safetensors" or ".json", so it is no file of any checkpoint, nor another's pending."""
+    return weights_path.with_name(f"{weights_path.name}.{sha256[:16]}.pending")
 
 
 def _write_pair(weights_path: Path, meta_path: Path, blob: bytes, meta: dict) -> Path:
@@ -66,11 +91,24 @@ def _write_pair(weights_path: Path, meta_path: Path, blob: bytes, meta: dict) ->
     atomic_write_bytes(pending, blob)
     atomic_write_text(meta_path, json.dumps(meta, indent=1) + "\n")  # the commit point
     os.replace(pending, weights_path)
-    pattern = re.compile(re.escape(weights_path.stem) + r"\.[0-9a-f]{16}\.safetensors")
-    for stale in weights_path.parent.glob(f"{weights_path.stem}.*.safetensors"):  # left by an earlier kill
-        if pattern.fullmatch(stale.name):
-            stale.unlink(missing_ok=True)
+    _remove_leftovers(weights_path, meta_path)
     return meta_path
+
+
+def _leftover(weights_path: Path, meta_path: Path) -> re.Pattern:
+    """Names of what a killed save of this checkpoint can leave: pending weights, and the temporary files
+    of atomic_write_bytes (".<destination name>.<random>.tmp") of the pending weights and of the JSON."""
+    pending = re.escape(weights_path.name) + r"\.[0-9a-f]{16}\.pending"
+    return re.compile(rf"{pending}|\.(?:{pending}|{re.escape(meta_path.name)})\.[a-z0-9_]+\.tmp")
+
+
+def _remove_leftovers(weights_path: Path, meta_path: Path) -> None:
+    """After a commit: the files of :func:`_leftover`'s form (the committed JSON points at neither)."""
+    pattern = _leftover(weights_path, meta_path)
+    for stale in weights_path.parent.iterdir():
+        if pattern.fullmatch(stale.name):
+            with contextlib.suppress(OSError):  # the save is committed: a file that will not go is no failure
+                stale.unlink()
 
 
 def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
@@ -78,14 +116,15 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tens
     from safetensors.torch import load
 
     weights_path, meta_path = _paths(path)
-    meta = read_json_file(meta_path)
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise InputError(f"{meta_path}: not a lanegraph checkpoint (format {FORMAT!r} expected)")
-    want = meta.get("sha256")
-    blob = _read_weights(weights_path, want)
-    if blob is None and isinstance(want, str):  # a writer killed between the JSON and the rename (module docstring)
-        blob = _read_weights(_pending(weights_path, want), want)
-    if blob is None:
+    for _ in range(2):  # a save may commit between reading the JSON and the weights: then read both again
+        meta = _read_meta(meta_path)
+        want = meta["sha256"]
+        blob = _read_weights(weights_path, want)
+        if blob is None:  # a writer killed between the JSON and the rename (module docstring)
+            blob = _read_weights(_pending(weights_path, want), want)
+        if blob is not None:
+            break
+    else:
         if not weights_path.exists():
             raise InputError(f"{weights_path}: checkpoint weights not found")
         raise InputError(f"{weights_path}: checksum mismatch with {meta_path.name} (truncated or modified)")
@@ -96,12 +135,33 @@ def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tens
     return meta, tensors
 
 
-def _read_weights(path: Path, sha256: object) -> bytes | None:
+def _read_meta(meta_path: Path) -> dict:
+    """A checkpoint's JSON with every key it needs, of the right type; else one InputError naming the key."""
+    meta = read_json_file(meta_path)
+    if not isinstance(meta, dict):
+        raise InputError(f"{meta_path}: not a lanegraph checkpoint (a JSON object with format {FORMAT!r} expected)")
+    if "format" not in meta:
+        raise InputError(f"{meta_path}: format: missing (not a lanegraph checkpoint: format {FORMAT!r} expected)")
+    if meta["format"] != FORMAT:
+        raise InputError(f"{meta_path}: format: {meta['format']!r} (not a lanegraph checkpoint: {FORMAT!r} expected)")
+    for key, kind, what in _REQUIRED:
+        if key not in meta:
+            raise InputError(f"{meta_path}: {key}: missing")
+        if not isinstance(meta[key], kind):
+            raise InputError(f"{meta_path}: {key}: expected {what}, got {type(meta[key]).__name__}")
+    if not _SHA256.fullmatch(meta["sha256"]):
+        raise InputError(f"{meta_path}: sha256: expected 64 lowercase hex digits, got {meta['sha256'][:80]!r}")
+    return meta
+
+
+def _read_weights(path: Path, sha256: str) -> bytes | None:
     """The file's bytes if it exists and has this checksum, else None."""
     try:
         blob = path.read_bytes()
     except FileNotFoundError:
         return None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e})") from None
     return blob if hashlib.sha256(blob).hexdigest() == sha256 else None
 
 
@@ -162,7 +222,7 @@ def average_checkpoints(sources: list[str | os.PathLike], dst: str | os.PathLike
     meta, last = read[-1]
     names = [k for k in last if k.startswith("model/")]
     for src, (m, tensors) in zip(sources, read):
-        if m["config"]["model"] != meta["config"]["model"]:
+        if m["config"].get("model") != meta["config"].get("model"):
             raise InputError(f"{src}: another model config than {sources[-1]}; only checkpoints of one model average")
         if {k for k in tensors if k.startswith("model/")} != set(names):
             raise InputError(f"{src}: other tensors than {sources[-1]}")
@@ -173,15 +233,22 @@ def average_checkpoints(sources: list[str | os.PathLike], dst: str | os.PathLike
 
 
 def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[torch.nn.Module, TrainConfig, dict]:
-    """Rebuild the model from a checkpoint's config and load its weights (strictly)."""
+    """Rebuild the model from a checkpoint's config and load its weights (strictly). The config is first
+    checked against the tensors' shapes, so a config that does not describe them is refused before the
+    model is built (:mod:`lanegraph.models.model_size`)."""
     meta, tensors = read_checkpoint(path)
     _, meta_path = _paths(path)
     config = config_from_dict(meta["config"], f"{meta_path}: config")
     # The checkpoint carries every weight: do not read (or download) the backbone's initial weights again.
-    model = build_model(dataclasses.replace(config.model, weights="none"))
+    model_config = dataclasses.replace(config.model, weights="none")
     state = {k[len("model/"):]: v for k, v in tensors.items() if k.startswith("model/")}
+    try:
+        check_config_fits_tensors(model_config, {k: v.shape for k, v in state.items()})
+        model = build_model(model_config)
+    except ValueError as e:  # InputError, or a model's own check of a value (e.g. aggregation)
+        raise InputError(f"{meta_path}: config: {str(e).splitlines()[0]}") from None
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as e:
         raise InputError(f"{meta_path}: weights do not fit the configured model ({str(e).splitlines()[0][:160]})") from None
-    return model.to(device), config, meta.get("metadata", {})
+    return model.to(device), config, meta["metadata"]

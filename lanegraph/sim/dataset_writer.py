@@ -1,29 +1,93 @@
-"""``lanegraph synth``: synthetic sequences written in the dataset format, and contact sheets of them."""
+"""``lanegraph synth``: synthetic sequences written in the dataset format, and contact sheets of them.
+
+A run first writes the settings its sequences depend on to ``OUT/generator.json``; a later run into
+the same folder resumes (skipping the complete sequences) only with the same settings, so that a
+dataset never mixes sequences of two image sizes, durations or maps.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import math
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from lanegraph.atomic_files import atomic_write_text
 from lanegraph.data.sequence_format import (
     completed_sequences,
     write_dataset_index,
     write_sequence,
 )
 from lanegraph.errors import InputError
+from lanegraph.input_files import read_json_file
 from lanegraph.sim.world import GivenWorld, SynthConfig, SyntheticSequence
+
+SETTINGS_FILE = "generator.json"
+# The command-line option of each setting, for errors (the others are SynthConfig fields only code sets).
+_OPTIONS = {"width": "--width", "height": "--height", "duration_s": "--duration", "map": "--map"}
 
 
 def split_names(names: list[str], val_fraction: float) -> dict[str, list[str]]:
-    """The last ``val_fraction`` of the sequences (at least one when there are two or more) are val."""
-    n_val = int(round(len(names) * val_fraction))
-    if len(names) >= 2 and val_fraction > 0:
-        n_val = max(n_val, 1)
-    n_val = min(n_val, len(names) - 1) if len(names) > 1 else 0
+    """The last ``val_fraction`` of the sequences are val: at least one, and at least one left for train.
+
+    ``val_fraction`` 0 asks for a train-only dataset (val listed empty); any other fraction that would
+    leave a split empty is refused rather than written.
+    """
+    if not (math.isfinite(val_fraction) and 0.0 <= val_fraction < 1.0):
+        raise InputError(f"--val-fraction: expected a number in [0, 1) (0: no val split), got {val_fraction}")
+    if val_fraction == 0.0:
+        return {"train": list(names), "val": []}
+    if len(names) < 2:
+        raise InputError(f"--val-fraction {val_fraction:g}: {len(names)} scene(s) cannot fill both a train and a val split "
+                         "(pass --scenes 2 or more, or --val-fraction 0 for a train-only dataset)")
+    n_val = min(max(int(round(len(names) * val_fraction)), 1), len(names) - 1)
     return {"train": names[: len(names) - n_val], "val": names[len(names) - n_val:]}
+
+
+def generator_settings(config: SynthConfig, world: GivenWorld | None) -> dict:
+    """What every sequence of a run depends on besides its seed, as JSON (compared when a run resumes)."""
+    settings = {f.name: getattr(config, f.name) for f in dataclasses.fields(config) if f.name != "grid"}
+    settings["grid"] = config.grid.to_dict()
+    settings["map"] = None if world is None else {"name": world.name, "format": world.kind,
+                                                  "recorded": world.recorded is not None}
+    return json.loads(json.dumps(settings))  # tuples as lists: as read back
+
+
+def _differing(was: dict, now: dict, keys) -> str | None:
+    """The first setting (named by its option where it has one) that differs, with both values."""
+    for key in keys:
+        if was.get(key) != now.get(key):
+            return f"{_OPTIONS.get(key, key)} was {was.get(key)!r}, now {now.get(key)!r}"
+    return None
+
+
+def check_resume(out: Path, settings: dict) -> None:
+    """Refuse to add sequences to ``out`` when what is there was made with other settings (one line naming the setting)."""
+    record, index = out / SETTINGS_FILE, out / "dataset.json"
+    if os.path.lexists(record):
+        was = read_json_file(record, "settings file")
+        if not isinstance(was, dict):
+            raise InputError(f"{record}: expected a JSON object of synth settings")
+        differ = _differing(was, settings, sorted(set(was) | set(settings)))
+    elif os.path.lexists(index):  # a folder from before settings were recorded, or not from synth at all
+        data = read_json_file(index)
+        generator = data.get("generator") if isinstance(data, dict) else None
+        if not isinstance(generator, dict):
+            raise InputError(f"{index}: this folder holds a dataset synth did not write; pass another --out")
+        # Its generator record has the image size and the map (by name), not the rest of the settings.
+        old_map, new_map = generator.get("map"), settings["map"]
+        was = {"width": generator.get("width"), "height": generator.get("height"),
+               "map": old_map.get("name") if isinstance(old_map, dict) else old_map}
+        differ = _differing(was, {**settings, "map": new_map["name"] if new_map else None}, ("width", "height", "map"))
+    else:
+        return
+    if differ:
+        raise InputError(f"{out}: written with other settings: {differ} (resume with the same settings, "
+                         "or pass another --out)")
 
 
 def generate_dataset(
@@ -40,10 +104,15 @@ def generate_dataset(
 
     if scenes < 1:
         raise InputError(f"--scenes: expected at least 1, got {scenes}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + scenes))
     names = [f"synth{s:06d}" if world is None else f"{world.name}_{s:06d}" for s in seeds]
+    splits = split_names(names, val_fraction)  # a split left empty is refused before anything is written
+    out = Path(out)
+    settings = generator_settings(config, world)
+    if out.is_dir():
+        check_resume(out, settings)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / SETTINGS_FILE, json.dumps(settings, indent=1) + "\n")
     done = completed_sequences(out, names)
     todo = [(s, n) for s, n in zip(seeds, names) if n not in done]
     if done:
@@ -54,7 +123,6 @@ def generate_dataset(
             seq = SyntheticSequence(s, config, world)
             bar.set_postfix_str(f"{name} ({seq.layout})")
             write_sequence(out, seq, on_frame=lambda: bar.update(1))
-    splits = split_names(names, val_fraction)
     generator = {"seeds": [seed, seed + scenes - 1], "width": config.width, "height": config.height}
     if world is not None:
         generator["map"] = {"name": world.name, "format": world.kind, "recorded": world.recorded is not None}

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lanegraph.errors import InputError
+from lanegraph.input_files import BULK_LIMIT_BYTES, read_text_file
 from lanegraph.sim.road_network import SPACING_M, Lane, Marking, RoadNetwork, Surface
 
 if TYPE_CHECKING:
@@ -86,15 +87,15 @@ def read_lanelet2_lanes(path: str | Path, origin: tuple[float, float] | None = N
     import xml.etree.ElementTree as ET
 
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: map file not found")
-    text = path.read_text(encoding="utf-8", errors="replace")
-    if re.search(r"<!DOCTYPE|<!ENTITY", text[:4096]):
+    text = read_text_file(path, "map file", BULK_LIMIT_BYTES)  # strict UTF-8: a mangled name or number is refused, not replaced
+    if re.search(r"<!DOCTYPE|<!ENTITY", text):  # anywhere: an entity declared late still expands
         raise InputError(f"{path}: DTDs and entities are not accepted in map files")
     try:
         root = ET.fromstring(text)
     except ET.ParseError as e:
         raise InputError(f"{path}: not valid XML ({e})") from None
+    except RecursionError:
+        raise InputError(f"{path}: XML nested too deep") from None
     if root.tag != "osm":
         raise InputError(f"{path}: not an OSM file (root element <{root.tag}>)")
 
@@ -105,13 +106,17 @@ def read_lanelet2_lanes(path: str | Path, origin: tuple[float, float] | None = N
     latlon: dict[str, tuple[float, float]] = {}
     for n in root.findall("node"):
         t = tags(n)
+        local = "local_x" in t and "local_y" in t
         try:
-            if "local_x" in t and "local_y" in t:
-                nodes[n.get("id")] = (float(t["local_x"]), float(t["local_y"]), float(t.get("ele", 0.0)))
-            else:
-                latlon[n.get("id")] = (float(n.get("lat")), float(n.get("lon")))
+            at = ((float(t["local_x"]), float(t["local_y"]), float(t.get("ele", 0.0))) if local
+                  else (float(n.get("lat")), float(n.get("lon"))))
         except (TypeError, ValueError):
             raise InputError(f"{path}: node {n.get('id')}: no usable coordinates") from None
+        # 1e999 reads as inf; metres beyond 1e7 are off the Earth, as are latitudes beyond ±90° and longitudes ±180°.
+        if not all(math.isfinite(v) for v in at) or (max(map(abs, at)) > 1e7 if local else
+                                                     abs(at[0]) > 90 or abs(at[1]) > 180):
+            raise InputError(f"{path}: node {n.get('id')}: coordinates {at} are no place on Earth")
+        (nodes if local else latlon)[n.get("id")] = at
     if latlon:
         lat0, lon0 = origin if origin is not None else tuple(np.mean(list(latlon.values()), axis=0))
         k = math.pi / 180.0 * EARTH_RADIUS_M

@@ -40,6 +40,7 @@ from lanegraph.metrics.stsu import STSUMetrics
 from lanegraph.models.build import build_model
 from lanegraph.models.checkpoint import read_checkpoint, save_checkpoint
 from lanegraph.training.losses import build_loss, weighted_total
+from lanegraph.training.run_lock import RunLock
 
 
 def _optimizer_tensors(opt: torch.optim.Optimizer) -> dict[str, torch.Tensor]:
@@ -88,11 +89,32 @@ def mixed_precision_dtype(device: torch.device) -> torch.dtype | None:
 
 
 class Trainer:
+    """One training into one run folder ``out_dir``, which it holds locked (:mod:`lanegraph.training.run_lock`)
+    from its creation to the end of :meth:`run`, so that a second training into that folder is refused at once."""
+
     def __init__(self, cfg: TrainConfig, out_dir: str | Path, device: str | None = None) -> None:
         self.cfg, self.out = cfg, Path(out_dir)
         self.world, self.rank, local_rank = _init_distributed()
-        if self.rank == 0:
-            self.out.mkdir(parents=True, exist_ok=True)
+        # Process 0 is the only writer into the folder, so it alone holds the lock.
+        self._lock = RunLock(self.out) if self.rank == 0 else None
+        self._hold_lock()
+        try:
+            self._setup(device, local_rank)
+        except BaseException:
+            self.release_lock()
+            raise
+
+    def _hold_lock(self) -> None:
+        if self._lock is not None:
+            self._lock.acquire()
+
+    def release_lock(self) -> None:
+        """Let another training write into the run folder (:meth:`run` does this when it ends)."""
+        if self._lock is not None:
+            self._lock.release()
+
+    def _setup(self, device: str | None, local_rank: int) -> None:
+        cfg = self.cfg
         if device is None:
             device = f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
@@ -250,6 +272,7 @@ class Trainer:
                         tensors)
 
     def resume(self) -> bool:
+        self._hold_lock()
         last = self.out / "last.json"
         if not last.exists():
             return False
@@ -295,7 +318,15 @@ class Trainer:
             atomic_write_text(path, "".join(k + "\n" for k in kept))
 
     def run(self, progress: bool = True, stop_after: int | None = None) -> dict:
-        """Train up to ``optim.steps`` (or ``stop_after`` more steps, saving ``last`` when stopping early)."""
+        """Train up to ``optim.steps`` (or ``stop_after`` more steps, saving ``last`` when stopping early);
+        the run folder is unlocked when it returns or raises."""
+        self._hold_lock()  # again, when an earlier run() of this trainer let go of it
+        try:
+            return self._run(progress, stop_after)
+        finally:
+            self.release_lock()
+
+    def _run(self, progress: bool, stop_after: int | None) -> dict:
         from tqdm import tqdm
 
         main = self.rank == 0

@@ -78,7 +78,7 @@ def test_bad_logs_and_maps_get_one_clear_error(tmp_path):
     with pytest.raises(InputError, match=r"lane_segments\[1\]: boundaries need at least 2"):
         read_av2_map(bad_map)
     bad_map.write_text("{")
-    with pytest.raises(InputError, match="not a JSON file"):
+    with pytest.raises(InputError, match="malformed JSON at line 1"):
         AV2Log(broken)
     (broken / "calibration" / "intrinsics.feather").write_bytes(b"garbage")
     with pytest.raises(InputError, match="not a readable feather table"):

@@ -1,4 +1,5 @@
 import json
+import re
 
 import cv2
 import numpy as np
@@ -12,7 +13,8 @@ from lanegraph.sim.world import SynthConfig
 
 @pytest.fixture()
 def seq_dir(tmp_path):
-    generate_dataset(tmp_path, 1, seed=2, config=SynthConfig(width=160, height=96, duration_s=1.0), progress=False)
+    generate_dataset(tmp_path, 1, seed=2, config=SynthConfig(width=160, height=96, duration_s=1.0), val_fraction=0.0,
+                     progress=False)
     return tmp_path / "synth000002"
 
 
@@ -88,3 +90,67 @@ def test_label_with_a_foreign_sample_id_is_refused(seq_dir):
     (seq_dir / "labels.jsonl").write_text("\n".join(lines) + "\n")
     with pytest.raises(InputError, match="labels.jsonl:1: sample_id"):
         DiskSequence(seq_dir)
+
+
+def _edit_json(path, change):
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data))
+
+
+def test_a_split_listing_a_sequence_twice_or_a_path_is_refused(seq_dir):
+    root = seq_dir.parent
+    _edit_json(root / "dataset.json", lambda d: d["splits"].update(train=["synth000002", "synth000002"]))
+    with pytest.raises(InputError, match=r"dataset\.json: splits\.train: sequence 'synth000002' is listed twice$"):
+        read_dataset_index(root)
+    for name in ("../synth000002", "/etc", ".synth000002.partial", ""):
+        _edit_json(root / "dataset.json", lambda d, name=name: d["splits"].update(train=["synth000002"], val=[name]))
+        with pytest.raises(InputError, match=rf"dataset\.json: splits\.val: {re.escape(repr(name))} is not a sequence folder name$"):
+            read_dataset_index(root)
+
+
+def test_a_camera_that_is_no_camera_is_refused(seq_dir):
+    cam_path = seq_dir / "camera.json"
+    good = cam_path.read_text()
+    _edit_json(cam_path, lambda c: c["K"][0].__setitem__(0, 1e308))  # finite, positive, invertible: and absurd
+    with pytest.raises(InputError, match=r"camera\.json: K\[0\]\[0\]: 1e\+308 px is not a camera's \(\|entries\| <= 1e\+06 px\)$"):
+        DiskSequence(seq_dir)
+    cam_path.write_text(good)
+    _edit_json(cam_path, lambda c: c["K"][1].__setitem__(2, -2e6))
+    with pytest.raises(InputError, match=r"camera\.json: K\[1\]\[2\]: -2e\+06 px"):
+        DiskSequence(seq_dir)
+    cam_path.write_text(good)
+    _edit_json(cam_path, lambda c: c.update(width=20_000, height=10_000))
+    with pytest.raises(InputError, match=r"camera\.json: width x height: 20000x10000 is more than the 100 megapixels"):
+        DiskSequence(seq_dir)
+    cam_path.write_text(good.replace('"K"', '"K": [], "K"', 1))
+    with pytest.raises(InputError, match=r"camera\.json: duplicate key 'K'$"):
+        DiskSequence(seq_dir)
+
+
+def test_a_frame_labelled_twice_is_refused(seq_dir):
+    lines = (seq_dir / "labels.jsonl").read_text().splitlines()
+    (seq_dir / "labels.jsonl").write_text("\n".join(lines + lines[:1]) + "\n")
+    with pytest.raises(InputError, match=rf"labels\.jsonl:{len(lines) + 1}: sample_id: 'synth000002/0+' is labelled twice \(also line 1\)$"):
+        DiskSequence(seq_dir)
+
+
+def test_images_too_large_to_decode_are_refused_from_their_header(seq_dir):
+    import struct
+    import zlib
+
+    _, buf = cv2.imencode(".png", np.zeros((4, 4, 3), np.uint8))
+    bomb = bytearray(buf.tobytes())
+    bomb[16:24] = struct.pack(">II", 30_000, 30_000)  # 900 megapixels claimed by a file of a few bytes
+    bomb[29:33] = struct.pack(">I", zlib.crc32(bytes(bomb[12:29])) & 0xFFFFFFFF)
+    (seq_dir / "images/000004.jpg").write_bytes(bytes(bomb))
+    seq = DiskSequence(seq_dir)
+    too_large = r"000004\.jpg: image (is 30000x30000|of 900000000 pixels) \(900 megapixels\), more than the 100 megapixels accepted$"
+    with pytest.raises(InputError, match=too_large):
+        seq.check_images()
+    with pytest.raises(InputError, match=too_large):
+        seq.image(4)
+    (seq_dir / "images/000004.jpg").unlink()
+    (seq_dir / "images/000004.jpg").mkdir()
+    with pytest.raises(InputError, match=r"000004\.jpg: a folder, not an image file$"):
+        seq.check_images()

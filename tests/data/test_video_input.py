@@ -1,4 +1,5 @@
 import json
+import re
 
 import numpy as np
 import pytest
@@ -30,8 +31,65 @@ def test_bad_pose_files_name_the_line(tmp_path):
         read_poses(bad)
     bad = tmp_path / "p.jsonl"
     bad.write_text('{"timestamp_s": 0, "translation": [0, 0], "rotation": [1, 0, 0, 0]}\n')
-    with pytest.raises(InputError, match="p.jsonl:1: translation needs 3 numbers"):
+    with pytest.raises(InputError, match=r"p.jsonl:1: translation: expected a list of 3 numbers, got \[0, 0\]"):
         read_poses(bad)
+
+
+
+@pytest.mark.parametrize(
+    "line, message",
+    [
+        ('{"timestamp_s": 0, "translation": 5, "rotation": [1, 0, 0, 0]}', r"translation: expected a list of 3 numbers, got 5$"),
+        ('{"timestamp_s": 0, "translation": [0, 0, 0], "rotation": [1, 0, "x", 0]}', r"rotation \(w, x, y, z\): expected a number"),
+        ('{"timestamp_s": 0, "world_from_ego": [[1, 0, 0, 0], [0, 1, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}',
+         r"world_from_ego: expected a list of 4 numbers"),  # ragged: numpy would raise its own ValueError
+        ('{"timestamp_s": true, "world_from_ego": 4}', r"timestamp_s: expected a number, got True$"),
+        ('{"timestamp_s": 1e999, "world_from_ego": 4}', r"timestamp_s: 1e999 is beyond the range of a number"),
+        ('{"timestamp_s": 0, "timestamp_s": 1, "world_from_ego": 4}', r"duplicate key 'timestamp_s'$"),
+    ],
+)
+def test_bad_json_pose_lines_name_the_line_and_the_field(tmp_path, line, message):
+    path = tmp_path / "p.jsonl"
+    path.write_text(line + "\n")
+    with pytest.raises(InputError) as info:
+        read_poses(path)
+    assert str(info.value).startswith(f"{path}:1: ") and re.search(message, str(info.value)), str(info.value)
+
+
+def test_pose_and_camera_files_that_are_not_readable_text(tmp_path):
+    from lanegraph.data.video_input import read_camera
+
+    bad = tmp_path / "p.csv"
+    bad.write_bytes(b"timestamp_s,tx,ty,tz,qw,qx,qy,qz\n0,0,0,0,1,0,0,0\n1,\xff,0,0,1,0,0,0\n")
+    with pytest.raises(InputError, match=r"p\.csv: not UTF-8 text \(byte 0xff at offset 51, line 3\)$"):
+        read_poses(bad)
+    bad.write_text("timestamp_s,tx,ty,tz,qw,qx,qy,qz\n0,0,0,0,1,0,0," + "9" * 200_000 + "\n")
+    with pytest.raises(InputError, match=r"p\.csv:\d+: malformed CSV \(field larger than field limit"):
+        read_poses(bad)
+    with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path))}: a folder, not a pose file$"):
+        read_poses(tmp_path)
+    cam = tmp_path / "camera.json"
+    K = [[1e300, 0, 80], [0, 100, 48], [0, 0, 1]]
+    cam.write_text(json.dumps({"K": K, "width": 160, "height": 96, "ego_from_cam": np.eye(4).tolist()}))
+    with pytest.raises(InputError, match=r"camera\.json: K\[0\]\[0\]: 1e\+300 px is not a camera's"):
+        read_camera(cam)
+
+
+def test_an_image_folder_with_an_image_too_large_to_decode(tmp_path):
+    import struct
+    import zlib
+
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "000.png"), np.zeros((8, 8, 3), np.uint8))
+    data = bytearray((tmp_path / "000.png").read_bytes())
+    data[16:24] = struct.pack(">II", 11_000, 11_000)
+    data[29:33] = struct.pack(">I", zlib.crc32(bytes(data[12:29])) & 0xFFFFFFFF)
+    (tmp_path / "001.png").write_bytes(bytes(data))
+    frames = video_frames(tmp_path, fps=2.0)
+    assert next(frames)[1].shape == (8, 8, 3)
+    with pytest.raises(InputError, match=r"001\.png: image is 11000x11000 \(121 megapixels\), more than the 100"):
+        next(frames)
 
 
 # ----------------------------------------------------------------- property-based

@@ -55,8 +55,33 @@ def test_missing_and_binary_files(tmp_path):
     with pytest.raises(InputError, match="file not found"):
         read_lane_graphs(tmp_path / "nope.jsonl")
     (tmp_path / "bin.json").write_bytes(b"\xff\xfe\x00garbage")
-    with pytest.raises(InputError, match="cannot read"):
+    with pytest.raises(InputError, match=r"bin\.json: not UTF-8 text \(byte 0xff at offset 0, line 1\)$"):
         read_lane_graphs(tmp_path / "bin.json")
+
+
+def test_hostile_files_give_one_clear_line(tmp_path):
+    g = '{"sample_id": "s/1", "lanes": [{"control_points": [[0, 1], [0, 2], [0, 3]]}]}'
+    path = tmp_path / "g.jsonl"
+    path.write_text(g + "\n" + g.replace('"lanes"', '"lanes": [], "lanes"') + "\n")
+    with pytest.raises(InputError, match=r"g\.jsonl:2: duplicate key 'lanes'$"):
+        read_lane_graphs(path)
+    path.write_text(g.replace("[0, 3]", "[1e999, 3]") + "\n")
+    with pytest.raises(InputError, match=r"g\.jsonl:1: lanes\[0\]\.control_points\[2\]\[0\]: 1e999 is beyond the range"):
+        read_lane_graphs(path)
+    os.mkfifo(tmp_path / "fifo.jsonl")
+    with pytest.raises(InputError, match=r"fifo\.jsonl: a named pipe \(FIFO\), not a file$"):
+        read_lane_graphs(tmp_path / "fifo.jsonl")
+    with pytest.raises(InputError, match=r": a folder, not a file$"):
+        read_lane_graphs(tmp_path)
+
+
+def test_a_sample_id_with_a_line_separator_is_read(tmp_path):
+    """JSON Lines end at "\\n" only: U+2028 inside a string is part of it (str.splitlines would cut the line)."""
+    graph = _graphs(1)[0]
+    graph.sample_id = "seq\u2028odd/000001"
+    path = tmp_path / "g.jsonl"
+    path.write_text(json.dumps(graph.to_dict(), ensure_ascii=False) + "\r\n", encoding="utf-8")  # another tool's CRLF
+    assert [g.sample_id for g in read_lane_graphs(path)] == ["seq\u2028odd/000001"]
 
 
 def test_written_files_get_ordinary_permissions(tmp_path):

@@ -35,6 +35,11 @@ def test_extra_keys_and_polylines_survive():
     back = LaneGraph.from_dict(d)
     assert back.extras == {"timestamp_s": 12.5}
     assert back.to_dict() == d
+    d["left_hand_traffic"], d["lane_count"], d["edges_scored"] = True, 3, "all"  # unlike any format key: kept
+    assert LaneGraph.from_dict(d).extras == {"timestamp_s": 12.5, "left_hand_traffic": True, "lane_count": 3,
+                                             "edges_scored": "all"}
+    d["lanes"][0]["control_points"][0] = [-1e6, 1e6]  # the bound itself is a coordinate
+    assert LaneGraph.from_dict(d).control_points[0, 0].tolist() == [-1e6, 1e6]
 
 
 def test_ground_truth_defaults():
@@ -57,6 +62,17 @@ def test_ground_truth_defaults():
         (lambda d: d.update(frame="ego"), "frame: expected 'cam_ground'"),
         (lambda d: d.update(lanes={}), "lanes: expected a list"),
         (lambda d: d["lanes"][0].pop("control_points"), r"lanes\[0\]: expected an object"),
+        # A lane has no extra keys: a misspelt score must not silently become 1.0.
+        (lambda d: d["lanes"][2].update(scor=0.2), r"lanes\[2\]\.scor: unknown key \(did you mean 'score'\?\)$"),
+        (lambda d: d["lanes"][0].update(colour="red"), r"lanes\[0\]\.colour: unknown key \(a lane has control_points, score, polyline\)$"),
+        # A top-level key that looks like a misspelt format key would leave that field at its default.
+        (lambda d: d.update(edge=d.pop("edges")), r": edge: unknown key \(did you mean 'edges'\?\)$"),
+        (lambda d: d.update(sampleid="x"), r": sampleid: unknown key \(did you mean 'sample_id'\?\)$"),
+        (lambda d: d["lanes"][1]["control_points"][0].__setitem__(1, 2e6),
+         r"lanes\[1\]\.control_points: 2000000\.0 is no road coordinate \(\|x\|, \|z\| <= 1e\+06 m\)$"),
+        (lambda d: d["lanes"][0]["control_points"][2].__setitem__(0, -1e308), r"lanes\[0\]\.control_points: -1e\+308 is no road"),
+        (lambda d: d["lanes"][0].update(polyline=[[0.0, 1.0], [5e6, 3.0]]), r"lanes\[0\]\.polyline: 5000000\.0 is no road"),
+        (lambda d: d["lanes"][0].update(score=10**400), r"lanes\[0\]\.score: expected a probability"),  # no OverflowError
     ],
 )
 def test_malformed_objects_give_one_clear_error(mutate, message):

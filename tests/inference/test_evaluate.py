@@ -70,3 +70,31 @@ def test_a_bad_data_path_is_one_error_line(tiny_checkpoint, tmp_path, capsys):
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith("lanegraph eval: error: ") and str(missing) in err
     assert "Traceback" not in err and not (tmp_path / "pred.jsonl").exists()
+
+
+def test_an_empty_split_and_an_unwritable_predictions_path_are_refused_before_predicting(tiny_checkpoint, tiny_dataset,
+                                                                                        tmp_path, monkeypatch):
+    import shutil
+
+    import pytest
+
+    from lanegraph.errors import InputError
+    from lanegraph.inference import evaluate
+
+    def never(*args, **kwargs):
+        raise AssertionError("predicted although refused")
+
+    monkeypatch.setattr(evaluate, "evaluate_model", never)
+    data = tmp_path / "data"
+    shutil.copytree(tiny_dataset, data)
+    index = json.loads((data / "dataset.json").read_text())
+    index["splits"]["val"] = []
+    (data / "dataset.json").write_text(json.dumps(index))
+    with pytest.raises(InputError, match=r"split 'val' has no labelled frame to evaluate: it has no sequence; the "
+                                         r"dataset holds train: 1 sequence\(s\), val: 0 sequence\(s\)"):
+        evaluate.evaluate_checkpoint(tiny_checkpoint, str(data), progress=False)
+    (tmp_path / "file").write_text("")
+    with pytest.raises(NotADirectoryError):
+        evaluate.evaluate_checkpoint(tiny_checkpoint, str(tiny_dataset), predictions_out=tmp_path / "file" / "p.jsonl")
+    with pytest.raises(InputError, match="--predictions .*p.json: expected a .jsonl file"):
+        evaluate.evaluate_checkpoint(tiny_checkpoint, str(tiny_dataset), predictions_out=tmp_path / "p.json")

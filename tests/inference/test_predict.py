@@ -134,3 +134,32 @@ def test_the_prediction_loop_gives_each_sample_what_predicting_it_alone_gives(ti
             assert (p.frames is None) == (method == "model")
     with pytest.raises(InputError, match="--method"):
         next(predict_dataset(model, ds, "average"))
+
+
+def test_a_split_without_frames_is_refused_naming_what_the_dataset_holds(tiny_checkpoint, tiny_dataset, tmp_path):
+    data = tmp_path / "data"
+    shutil.copytree(tiny_dataset, data)
+    index = json.loads((data / "dataset.json").read_text())
+    index["splits"]["val"] = []
+    (data / "dataset.json").write_text(json.dumps(index))
+    with pytest.raises(InputError) as e:
+        run_prediction(tiny_checkpoint, data, tmp_path / "out", split="val", progress=False)
+    assert str(e.value) == (f"{data}: split 'val' has no frame to predict: it has no sequence; the dataset holds "
+                            "train: 1 sequence(s), val: 0 sequence(s)")
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+
+
+def test_predictions_are_moved_into_place_last(tiny_checkpoint, tiny_dataset, tmp_path, monkeypatch):
+    """predictions.jsonl marks a complete run: it arrives after the pictures, from the staging folder."""
+    import os
+
+    from lanegraph import atomic_files
+
+    moved = []
+    real = os.replace
+    monkeypatch.setattr(atomic_files.os, "replace", lambda a, b: (moved.append((str(a), str(b))), real(a, b)))
+    run_prediction(tiny_checkpoint, tiny_dataset, tmp_path / "out", split="val", max_pictures=2, progress=False)
+    into_out = [(a, b) for a, b in moved if ".predict.partial" in a and ".predict.partial" not in b]
+    assert [os.path.basename(b) for _, b in into_out][-1] == "predictions.jsonl"
+    assert len(into_out) == 3 and all("/pictures/" in b for _, b in into_out[:-1])
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["pictures", "predictions.jsonl"]

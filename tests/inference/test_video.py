@@ -75,3 +75,22 @@ def test_a_time_offset_shifts_the_poses_looked_up(drive, tiny_resample_checkpoin
         run_video_prediction(tiny_resample_checkpoint, root / "drive.mp4", root / "poses.csv", root / "camera.json",
                              tmp_path / "out", time_offset_s=10.0, progress=False)
     assert not (tmp_path / "out" / "overlay.mp4").exists() and not list((tmp_path / "out").glob(".*partial*"))
+
+
+def test_a_video_writer_that_cannot_open_is_an_error_not_a_missing_overlay(drive, tiny_resample_checkpoint, tmp_path,
+                                                                         monkeypatch):
+    """OpenCV without an mp4v encoder writes nothing and says nothing: the run must not report an overlay."""
+    root, _ = drive
+
+    class Closed:
+        def __init__(self, *args):
+            pass
+
+        def isOpened(self):
+            return False
+
+    monkeypatch.setattr(cv2, "VideoWriter", Closed)
+    with pytest.raises(OSError, match="overlay.mp4: cannot write an MP4 video"):
+        run_video_prediction(tiny_resample_checkpoint, root / "drive.mp4", root / "poses.csv", root / "camera.json",
+                             tmp_path / "out", spacing_s=1.0, progress=False)
+    assert list((tmp_path / "out").iterdir()) == []

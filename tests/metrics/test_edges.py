@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from lanegraph.errors import InputError
 from lanegraph.experiments.speed import random_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
 from lanegraph.metrics.edges import EdgeMetrics, summarize_edge_counters, super_lanes
@@ -173,3 +174,31 @@ def test_samples_without_lanes_or_predictions():
     assert (r["tp"], r["fp"], r["fn"], r["gt_edges"]) == (0, 2, 0, 0)
     r = edges_of((LaneGraph.empty(), JUNCTION))
     assert (r["tp"], r["fp"], r["fn"], r["gt_edges"]) == (0, 0, 2, 2) and r["C-F"] == 0
+
+
+def test_a_chain_of_more_pieces_than_the_limit_is_refused_in_one_line():
+    """Every run of consecutive pieces is a candidate (the work grows with the cube of the chain): a straight
+    lane cut into MAX_CHAIN_LANES pieces is scored, one more piece is refused, naming the source and sample."""
+    from lanegraph.metrics.edges import MAX_CHAIN_LANES, check_chains
+    from lanegraph.metrics.score import score_graphs
+
+    def cut(n):
+        z = np.linspace(2.0, 46.0, n + 1)
+        cp = np.array([lane(0, a, 0, b) for a, b in zip(z[:-1], z[1:])])
+        return LaneGraph(cp, edges=np.stack([np.arange(n - 1), np.arange(1, n)], 1), sample_id="s/1")
+
+    ok = cut(MAX_CHAIN_LANES)
+    assert [len(g) for g in super_lanes(ok)[0]] == [MAX_CHAIN_LANES]
+    whole = pred([lane(0, 2, 0, 46)])
+    assert EdgeMetrics().assign(whole, ok)[1].tolist() == [0]  # the run of all pieces catches it
+    too_long = cut(MAX_CHAIN_LANES + 1)
+    message = (f"GT.jsonl: sample 's/1': {MAX_CHAIN_LANES + 1} lanes continue one another in one chain, above the "
+               f"limit of {MAX_CHAIN_LANES} that C-F (edges) scores (docs/metrics.md)")
+    with pytest.raises(InputError) as e:
+        check_chains(too_long, source="GT.jsonl")
+    assert str(e.value) == message
+    with pytest.raises(InputError) as e:
+        score_graphs([too_long], [whole], gt_source="GT.jsonl")
+    assert str(e.value) == message
+    with pytest.raises(InputError, match=f"^ground truth: sample 's/1': {MAX_CHAIN_LANES + 1} lanes continue"):
+        EdgeMetrics().update(whole, too_long)

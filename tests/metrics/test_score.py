@@ -144,3 +144,66 @@ def test_edges_and_sequence_means_are_carried():
     plain = score_graphs(gts, preds[:8], assoc_thresh=0.3)
     assert plain["sequence_mean"] == mean and plain["edges"] == out["edges"]
     assert "per_sequence_edges" not in plain
+
+
+def _lanes(n: int, sample_id: str) -> LaneGraph:
+    """n parallel lanes 10 cm apart, no edges."""
+    x = np.arange(n) * 0.1 - 20.0
+    cp = np.stack([np.stack([x, np.full(n, z)], axis=1) for z in (5.0, 15.0, 25.0)], axis=1)
+    return LaneGraph(cp, sample_id=sample_id)
+
+
+def test_a_sample_above_the_lane_limit_is_refused_before_anything_is_scored(monkeypatch):
+    """100,000 lanes (a P × G or P × P matrix of them would be tens of GB): one line naming the file, the
+    sample and the limit, and no metric has started on any sample."""
+    from lanegraph.metrics.definitions import MAX_LANES_PER_SAMPLE
+
+    gts, preds = random_lane_graphs(3, lanes=4, seed=9)
+    huge = _lanes(100_000, gts[2].sample_id)
+    for metric in (STSUMetrics, StrictMetrics):
+        monkeypatch.setattr(metric, "update", lambda *a: pytest.fail("scored before the limit was checked"))
+    with pytest.raises(InputError) as e:
+        score_graphs(gts[:2] + [huge], preds, gt_source="data/gt.jsonl")
+    assert str(e.value) == ("data/gt.jsonl: sample 'bench/000002' has 100000 lanes, above the limit of "
+                            f"{MAX_LANES_PER_SAMPLE} lanes per sample that the metrics score (docs/metrics.md)")
+    with pytest.raises(InputError, match=r"^runs/p\.jsonl: sample 'bench/000001' has 501 lanes, above the limit"):
+        score_graphs(gts, [preds[0], _lanes(MAX_LANES_PER_SAMPLE + 1, preds[1].sample_id)], pred_source="runs/p.jsonl")
+    monkeypatch.undo()
+    # The metrics themselves refuse too (the trainer's validation uses them directly), adding nothing.
+    for metric in (STSUMetrics(), StrictMetrics()):
+        before = metric.compute()
+        with pytest.raises(InputError, match=r"^predictions: sample 'bench/000002' has 501 lanes"):
+            metric.update(_lanes(MAX_LANES_PER_SAMPLE + 1, "bench/000002"), gts[0])
+        with pytest.raises(InputError, match=r"^ground truth: sample 'x' has 501 lanes"):
+            metric.update(preds[0], _lanes(MAX_LANES_PER_SAMPLE + 1, "x"))
+        assert metric.compute() == before
+
+
+def test_score_command_refuses_a_sample_above_the_limit_in_one_line(tmp_path):
+    gts, preds = random_lane_graphs(2, lanes=4, seed=10)
+    write_lane_graphs(tmp_path / "gt.jsonl", gts)
+    write_lane_graphs(tmp_path / "pred.jsonl", [preds[0], _lanes(2500, preds[1].sample_id)])
+    res = subprocess.run([sys.executable, "-m", "lanegraph", "score", "--gt", str(tmp_path / "gt.jsonl"), "--pred",
+                          str(tmp_path / "pred.jsonl")], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
+    assert f"{tmp_path / 'pred.jsonl'}: sample 'bench/000001' has 2500 lanes, above the limit of 500" in res.stderr
+
+
+def test_scores_computed_in_small_blocks_are_those_of_one_block(monkeypatch):
+    """Bounded memory changes no number: every metric, block by block down to one pair at a time, gives
+    exactly (==) what one block of all pairs gives."""
+    import lanegraph.metrics.definitions as definitions
+
+    gts, preds = random_lane_graphs(6, lanes=12, seed=11, noise_m=0.3)
+    # Ground truth with continuation chains too (a straight lane cut into pieces), so that C-F (edges) has runs.
+    chain = np.array([lane for z in range(5, 45, 5) for lane in [[[0.0, z], [0.0, z + 2.5], [0.0, z + 5.0]]]])
+    gts.append(LaneGraph(chain, edges=np.stack([np.arange(7), np.arange(1, 8)], 1), sample_id="chain/0"))
+    whole = np.array([[[0.0, 5.0], [0.0, 25.0], [0.0, 45.0]], [[0.0, 20.0], [0.1, 25.0], [0.0, 30.0]]])
+    preds.append(LaneGraph(np.concatenate([whole, chain[[1, 4]]]), np.full(4, 0.9), [[0, 1], [1, 2], [3, 0]],
+                           [0.9, 0.9, 0.9], sample_id="chain/0"))
+    monkeypatch.setattr(definitions, "PAIRS_PER_BLOCK", 10**6)
+    one_block = score_graphs(gts, preds, per_sequence=True)
+    assert one_block["edges"]["tp"] + one_block["edges"]["fp"] > 0
+    for pairs in (1, 3, 40):
+        monkeypatch.setattr(definitions, "PAIRS_PER_BLOCK", pairs)
+        assert score_graphs(gts, preds, per_sequence=True) == one_block, pairs

@@ -157,39 +157,155 @@ def test_averaging_two_checkpoints_gives_the_mean_of_their_weights(tmp_path):
     assert not (tmp_path / "bad.json").exists() and not (tmp_path / "bad.safetensors").exists()
 
 
-@pytest.mark.parametrize("killed_at", ["weights", "json", "rename"])
-def test_overwriting_a_checkpoint_killed_at_any_step_leaves_a_readable_one(saved, monkeypatch, killed_at):
-    """The writer dies before the JSON (the old checkpoint stays whole), or after it but before the pending
-    weights are renamed (the new one is read from the pending file); the next save tidies up."""
+class Killed(BaseException):
+    """The process dying: a BaseException, so no ``except Exception`` of the writer catches it."""
+
+
+def _kill_at(monkeypatch, k: int) -> list[str]:
+    """From the k-th call on (0-based) of os.fsync / replace / rename / unlink, every such call dies (a dead
+    process does nothing more, not even the clean-up of an ``except BaseException``); returns the calls made."""
+    import os
+
+    calls: list[str] = []
+    for name in ("fsync", "replace", "rename", "unlink"):
+        real = getattr(os, name)
+
+        def call(*args, _real=real, _name=name, **kwargs):
+            calls.append(f"{_name}({', '.join(Path(str(a)).name for a in args if not isinstance(a, int))})")
+            if len(calls) > k:
+                raise Killed
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(os, name, call)
+    return calls
+
+
+def _leftovers_of_a_killed_save(folder: Path) -> None:
+    """What earlier saves of "best" killed at various moments leave: pending weights and temporary files."""
+    (folder / "best.safetensors.0123456789abcdef.pending").write_bytes(b"old pending")
+    (folder / ".best.json.abcd_123.tmp").write_text("{")
+    (folder / ".best.safetensors.0123456789abcdef.pending.x9y8z7w6.tmp").write_bytes(b"half")
+
+
+# Checkpoints beside "best" whose files' names begin like those of best's pending or temporary files.
+OTHERS = ("best.0123456789abcdef", "best.v2", "best.safetensors.0123456789abcdef", ".best.json.abcd_123")
+
+
+def test_overwriting_a_checkpoint_killed_at_any_step_leaves_a_readable_one(tmp_path, monkeypatch):
+    """The writer dies at each fsync, rename/replace and unlink of a save in turn (k = 0, 1, …): before the
+    JSON is replaced the old checkpoint is read, whole, after it the new one (from the pending weights if
+    they were not renamed yet); the next save of that name removes what the killed one left, and nothing
+    of the other checkpoints beside it."""
+    cfg = load_config(None, SMALL)
+    torch.manual_seed(0)
+    old_model, new_model = build_model(cfg.model), build_model(cfg.model)
+    probe = next(k for k, v in old_model.state_dict().items() if v.is_floating_point() and v.numel() > 1)
+    assert not torch.equal(old_model.state_dict()[probe], new_model.state_dict()[probe])
+
+    def fresh(k: int) -> Path:
+        folder = tmp_path / f"k{k}"
+        folder.mkdir()
+        save_checkpoint(folder / "best", old_model, cfg, {"step": 7})
+        for other in OTHERS:
+            save_checkpoint(folder / other, old_model, cfg, {"step": other})
+        _leftovers_of_a_killed_save(folder)
+        return folder
+
+    dry = fresh(-1)
+    calls = _kill_at(monkeypatch, 10**6)
+    save_checkpoint(dry / "best", new_model, cfg, {"step": 8})
+    monkeypatch.undo()
+    assert len(calls) >= 7 and sum(c.startswith("unlink") for c in calls) >= 3, calls  # leftovers removed
+    outcomes = []
+    for k in range(len(calls) + 1):  # k = len(calls): not killed at all
+        folder = fresh(k)
+        others = {p.name: p.read_bytes() for o in OTHERS for p in (folder / f"{o}.json", folder / f"{o}.safetensors")}
+        killed_calls = _kill_at(monkeypatch, k)
+        try:
+            save_checkpoint(folder / "best", new_model, cfg, {"step": 8})
+            died = None
+        except Killed:
+            died = killed_calls[k]
+        monkeypatch.undo()
+        meta, tensors = read_checkpoint(folder / "best")  # whole: its checksum verifies
+        step = meta["metadata"]["step"]
+        assert step in (7, 8), (k, died)
+        expected = (old_model if step == 7 else new_model).state_dict()[probe]
+        assert torch.equal(tensors[f"model/{probe}"], expected), (k, died)  # the JSON and its own weights
+        outcomes.append(step)
+        for other in OTHERS:
+            assert read_checkpoint(folder / f"{other}.json")[0]["metadata"]["step"] == other
+        save_checkpoint(folder / "best", new_model, cfg, {"step": 9})  # the next save tidies up
+        assert read_checkpoint(folder / "best")[0]["metadata"]["step"] == 9
+        left = sorted(p.name for p in folder.iterdir() if p.name not in others)
+        assert left == ["best.json", "best.safetensors"], (k, died, left)
+        assert all((folder / name).read_bytes() == data for name, data in others.items())
+    # Killed before the JSON's replace: the old one; at or after the first call past it: the new one.
+    commit = next(i for i, c in enumerate(calls) if c.startswith("replace") and c.endswith(", best.json)"))
+    assert outcomes == [7] * (commit + 1) + [8] * (len(calls) - commit), (calls, outcomes)
+
+
+def test_a_checkpoint_name_with_dots_is_that_checkpoint_never_a_sibling(tmp_path):
+    cfg = load_config(None, SMALL)
+    model = build_model(cfg.model)
+    save_checkpoint(tmp_path / "m", model, cfg, {"step": 1})
+    save_checkpoint(tmp_path / "m.v2", model, cfg, {"step": 2})
+    save_checkpoint(tmp_path / "m.v2.json", model, cfg, {"step": 3})  # the same checkpoint as m.v2
+    save_checkpoint(tmp_path / "m.safetensors", model, cfg, {"step": 4})  # the same as m
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json", "m.safetensors", "m.v2.json", "m.v2.safetensors"]
+    for name, step in [("m", 4), ("m.json", 4), ("m.safetensors", 4), ("m.v2", 3), ("m.v2.json", 3),
+                       ("m.v2.safetensors", 3)]:
+        assert read_checkpoint(tmp_path / name)[0]["metadata"]["step"] == step, name
+    assert json.loads((tmp_path / "m.v2.json").read_text())["weights"] == "m.v2.safetensors"
+    (tmp_path / "m.v2.safetensors").unlink()  # never falls back on m.safetensors
+    with pytest.raises(InputError, match=r"m\.v2\.safetensors: checkpoint weights not found"):
+        read_checkpoint(tmp_path / "m.v2.json")
+
+
+@pytest.mark.parametrize("key", ["format", "config", "metadata", "weights", "sha256"])
+def test_a_checkpoint_json_without_a_key_it_needs_or_with_a_wrong_type_is_one_line_naming_it(saved, key):
+    tmp_path, _, _, path = saved
+    good = json.loads(path.read_text())
+    wrong = {"format": 1, "config": [], "metadata": "step 7", "weights": 3, "sha256": 5}[key]
+    for meta, message in [({k: v for k, v in good.items() if k != key}, f"{key}: missing"),
+                          ({**good, key: wrong}, f"{key}: " + ("1 " if key == "format" else "expected "))]:
+        path.write_text(json.dumps(meta))
+        for read in (read_checkpoint, load_model):
+            with pytest.raises(InputError) as e:
+                read(path)
+            assert str(e.value).startswith(f"{path}: {message}") and "\n" not in str(e.value), str(e.value)
+    path.write_text(json.dumps({**good, "sha256": "0" * 63}))
+    with pytest.raises(InputError, match="sha256: expected 64 lowercase hex digits"):
+        read_checkpoint(path)
+    path.write_text(json.dumps([good]))
+    with pytest.raises(InputError, match="not a lanegraph checkpoint"):
+        read_checkpoint(path)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"d_model": 2048, "ffn_dim": 4096}, r"weights do not fit the configured model: model/\S+ is \[[\d, ]+\] in the file"),
+    ({"n_queries": 1000}, r"weights do not fit the configured model: model/transformer\.\S+ is \[4, 32\]"),
+    ({"feature_channels": 1024}, "weights do not fit the configured model"),
+    ({"n_encoder": 40}, r"weights do not fit the configured model \(tensors: \d+ missing"),
+    ({"d_model": 16384}, "model.d_model: 16384 is above the limit of 4096"),
+    ({"n_queries": 100_000}, "model.n_queries: 100000 is above the limit of 2000"),
+    ({"image_width": 16384, "image_height": 16384}, "model.image_width × model.image_height: 16384 × 16384"),
+])
+def test_a_config_that_asks_for_more_than_the_weights_hold_is_refused_before_the_model_is_built(saved, monkeypatch,
+                                                                                               change, message):
+    """A hostile or mistaken config beside valid weights (the checksum still verifies): one line naming the
+    file, and no model of that size is ever built."""
     import lanegraph.models.checkpoint as ckpt
 
-    tmp_path, model, cfg, path = saved
-    old_meta, _ = read_checkpoint(path)
+    tmp_path, _, _, path = saved
+    meta = json.loads(path.read_text())
+    meta["config"]["model"].update(change)
+    path.write_text(json.dumps(meta))
 
-    class Killed(Exception):
-        pass
+    def never(cfg):
+        raise AssertionError(f"a model was built for {cfg}")
 
-    def die(*args, **kwargs):
-        raise Killed
-
-    if killed_at == "rename":  # the rename of the pending weights only (atomic writes rename too)
-        real = ckpt.os.replace
-
-        def die_on_pending(src, dst):
-            if Path(dst).name == "best.safetensors" and Path(src).name.startswith("best."):
-                raise Killed
-            real(src, dst)
-
-        monkeypatch.setattr(ckpt.os, "replace", die_on_pending)
-    else:
-        monkeypatch.setattr(ckpt, {"weights": "atomic_write_bytes", "json": "atomic_write_text"}[killed_at], die)
-    with pytest.raises(Killed):
-        save_checkpoint(tmp_path / "best", model, cfg, {"step": 8})
-    monkeypatch.undo()
-    meta, tensors = read_checkpoint(path)  # whole: its checksum verifies
-    assert meta["metadata"]["step"] == (8 if killed_at == "rename" else 7) and tensors
-    if killed_at != "rename":
-        assert meta == old_meta
-    save_checkpoint(tmp_path / "best", model, cfg, {"step": 9})
-    assert read_checkpoint(path)[0]["metadata"]["step"] == 9
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.json", "best.safetensors"]  # no pending file left
+    monkeypatch.setattr(ckpt, "build_model", never)
+    with pytest.raises(InputError, match=message) as e:
+        load_model(path)
+    assert str(e.value).startswith(f"{path}: config: ") and "\n" not in str(e.value)

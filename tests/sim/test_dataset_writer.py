@@ -1,6 +1,8 @@
 """`lanegraph synth` end to end: the §4.2 dataset it writes is valid and its labels are consistent."""
 
+import dataclasses
 import json
+import re
 import subprocess
 import sys
 
@@ -8,6 +10,7 @@ import numpy as np
 import pytest
 
 from lanegraph.data.sequence_format import DiskSequence, open_split, read_dataset_index
+from lanegraph.errors import InputError
 from lanegraph.geometry.bev_grid import TARGET_GRID
 from lanegraph.sim.dataset_writer import generate_dataset, split_names
 from lanegraph.sim.world import SynthConfig
@@ -94,13 +97,51 @@ def test_synth_killed_midway_and_rerun_finishes_without_redoing_finished_sequenc
 
 
 def test_split_names():
-    assert split_names(["a"], 0.25) == {"train": ["a"], "val": []}
     assert split_names(list("abcd"), 0.25) == {"train": list("abc"), "val": ["d"]}
     assert split_names(list("ab"), 0.25) == {"train": ["a"], "val": ["b"]}
+    assert split_names(list("abc"), 0.9) == {"train": ["a"], "val": ["b", "c"]}  # train keeps one
+    assert split_names(["a"], 0.0) == {"train": ["a"], "val": []}  # 0 asks for train only
 
 
-def test_short_custom_sequences(tmp_path):
-    generate_dataset(tmp_path, 1, seed=3, config=SynthConfig(width=320, height=180, duration_s=1.0), progress=False)
+@pytest.mark.parametrize("names, fraction, message", [
+    (["a"], 0.25, r"^--val-fraction 0\.25: 1 scene\(s\) cannot fill both a train and a val split"),
+    (list("abc"), 1.0, r"^--val-fraction: expected a number in \[0, 1\) \(0: no val split\), got 1\.0$"),
+    (list("abc"), -0.1, r"^--val-fraction: expected a number in \[0, 1\)"),
+    (list("abc"), float("nan"), r"^--val-fraction: expected a number in \[0, 1\)"),
+])
+def test_a_val_fraction_that_leaves_a_split_empty_is_refused(names, fraction, message):
+    with pytest.raises(InputError, match=message):
+        split_names(names, fraction)
+
+
+def test_an_empty_split_is_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(InputError, match="cannot fill both a train and a val split"):
+        generate_dataset(tmp_path / "D", 1, config=SynthConfig(width=160, height=96, duration_s=1.0), progress=False)
+    assert not (tmp_path / "D").exists()
+
+
+def test_short_custom_sequences_and_a_resume_with_other_settings(tmp_path):
+    config = SynthConfig(width=320, height=180, duration_s=1.0)
+    generate_dataset(tmp_path, 1, seed=3, config=config, val_fraction=0.0, progress=False)
     seq = DiskSequence(tmp_path / "synth000003")
     assert seq.camera.width == 320 and len(seq.frames) == 13
     assert json.loads((tmp_path / "dataset.json").read_text())["format"] == "lanegraph-sequences/1"
+    assert json.loads((tmp_path / "generator.json").read_text())["width"] == 320
+    before = sorted(p.name for p in tmp_path.iterdir())
+    # Resuming with other settings would mix sequences of two kinds in one dataset: refused, naming the setting.
+    for other, message in [(dataclasses.replace(config, width=160), r"--width was 320, now 160"),
+                           (dataclasses.replace(config, duration_s=2.0), r"--duration was 1\.0, now 2\.0"),
+                           (dataclasses.replace(config, rate_hz=10.0), r"rate_hz was 12\.0, now 10\.0")]:
+        with pytest.raises(InputError, match=rf"^{re.escape(str(tmp_path))}: written with other settings: {message} "):
+            generate_dataset(tmp_path, 2, seed=3, config=other, val_fraction=0.5, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # nothing written
+    # A folder of a release before generator.json: dataset.json's generator record decides.
+    (tmp_path / "generator.json").unlink()
+    with pytest.raises(InputError, match=r"written with other settings: --height was 180, now 96"):
+        generate_dataset(tmp_path, 1, seed=3, config=dataclasses.replace(config, height=96), val_fraction=0.0,
+                         progress=False)
+    index = json.loads((tmp_path / "dataset.json").read_text())
+    del index["generator"]  # e.g. a prepared nuScenes dataset
+    (tmp_path / "dataset.json").write_text(json.dumps(index))
+    with pytest.raises(InputError, match=r"dataset\.json: this folder holds a dataset synth did not write"):
+        generate_dataset(tmp_path, 1, seed=3, config=config, val_fraction=0.0, progress=False)

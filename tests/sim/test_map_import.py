@@ -64,6 +64,26 @@ def test_bad_map_files_get_one_clear_error(tmp_path):
         read_map(tmp_path / "map.txt")
 
 
+def test_map_files_are_read_strictly(tmp_path):
+    bad = tmp_path / "x.osm"
+    bad.write_bytes(b"<osm><node id='1' lat='48.1' lon='11.5'><tag k='name' v='M\xfcnchen'/></node></osm>")  # Latin-1
+    with pytest.raises(InputError, match=r"x\.osm: not UTF-8 text \(byte 0xfc at offset 58, line 1\)$"):
+        read_map(bad)  # read with errors="replace" before: a mangled file passed as if whole
+    bad.write_text("<?xml version='1.0'?><!-- " + "x" * 5000 + ' --><!DOCTYPE osm [<!ENTITY a "aaaa">]><osm>&a;</osm>')
+    with pytest.raises(InputError, match="DTDs and entities"):  # a DTD after a long comment is still one
+        read_map(bad)
+    for lat in ("1e999", "91", "nan"):
+        bad.write_text(f"<osm><node id='7' lat='{lat}' lon='11.5'/></osm>")
+        with pytest.raises(InputError, match=r"x\.osm: node 7: coordinates .* are no place on Earth$"):
+            read_map(bad)
+    bad.write_text("<osm>" + "<a>" * 100_000 + "</a>" * 100_000 + "</osm>")
+    with pytest.raises(InputError, match=r"x\.osm: "):
+        read_map(bad)
+    (tmp_path / "m.json").write_text('{"lane_segments": []}')
+    with pytest.raises(InputError, match=r"m\.json: no lane_segments \(not an Argoverse 2 map\)$"):
+        read_map(tmp_path / "m.json")
+
+
 def _labels_lie_on_the_network(root, world):
     tree = cKDTree(np.concatenate([resample_polyline(l.centerline, 0.05) for l in world.network.lanes]))
     from lanegraph.geometry.cam_ground import ego_from_cam_ground
@@ -93,8 +113,8 @@ def test_synth_on_the_av2_map_follows_the_recorded_drive_with_the_real_camera(tm
     pytest.importorskip("pyarrow")
     world = given_world(AV2_MAP)
     assert world.recorded is not None and world.camera.width == 1550
-    generate_dataset(tmp_path, 1, seed=0, config=SynthConfig(width=320, height=180, duration_s=5.0), progress=False,
-                     world=world)
+    generate_dataset(tmp_path, 1, seed=0, config=SynthConfig(width=320, height=180, duration_s=5.0), val_fraction=0.0,
+                     progress=False, world=world)
     seq = DiskSequence(next(p for p in tmp_path.iterdir() if p.is_dir()))
     assert (seq.camera.width, seq.camera.height) == (136, 180)  # the portrait camera, aspect kept
     t, poses = world.recorded

@@ -268,3 +268,52 @@ def test_samples_per_scene_shortens_the_epoch_the_trainer_walks(data, tmp_path):
     epochs = [set(ids[k:k + 2]) for k in (0, 2, 4)]
     assert all(len(e) == 2 for e in epochs)  # no sample twice within an epoch
     assert len(set().union(*epochs)) > 2  # other samples in other epochs
+
+
+def test_a_second_training_into_a_run_folder_in_use_is_refused_at_once(data, tmp_path, monkeypatch):
+    """The folder stays locked from the trainer's creation to the end of run(); a second trainer into it is
+    refused before it reads any data; one that fails to start lets go; under torchrun only process 0 locks."""
+    import os
+
+    import lanegraph.training.trainer as trainer_module
+    from lanegraph.training.run_lock import RunLock
+
+    run = tmp_path / "run"
+    first = Trainer(_cfg(data, steps=1), run)
+    opened = []
+    real_open = trainer_module.open_sequences
+    monkeypatch.setattr(trainer_module, "open_sequences", lambda *a, **k: opened.append(a) or real_open(*a, **k))
+    with pytest.raises(InputError, match=rf"^{run}: another training \(pid {os.getpid()}\) is writing into this run folder"):
+        Trainer(_cfg(data, steps=1), run)
+    assert not opened
+    first.run(progress=False)
+    second = Trainer(_cfg(data, steps=1), run)
+    assert second.resume()  # holding the folder itself: resumes the first one's checkpoint
+    with pytest.raises(InputError, match="another training"):
+        Trainer(_cfg(data, steps=1), run)
+    second.release_lock()
+    bad = _overrides(data, steps=1) + [f"optim.init_from={tmp_path / 'missing.json'}"]
+    with pytest.raises(InputError, match="missing.json") as failed:  # (kept: the failed trainer stays referenced)
+        Trainer(load_config(None, bad), run)
+    Trainer(_cfg(data, steps=1), run).release_lock()
+    del failed
+    monkeypatch.setattr(trainer_module, "_init_distributed", lambda: (1, 1, 0))  # as process 1 of torchrun
+    with RunLock(run):
+        assert Trainer(_cfg(data, steps=1), run)._lock is None
+
+
+def test_train_into_a_run_folder_in_use_exits_2_with_one_line(data, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from lanegraph.training.run_lock import RunLock
+
+    run = tmp_path / "run"
+    with RunLock(run):
+        res = subprocess.run([sys.executable, "-m", "lanegraph", "train", "--quiet", *_overrides(data, steps=1),
+                              "--out", str(run)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr[-2000:]
+    assert res.stderr.strip() == (f"lanegraph train: error: {run}: another training (pid {os.getpid()}) is writing "
+                                  "into this run folder; wait for it to end or give another --out")
+    assert not (run / "log.jsonl").exists()
