@@ -58,6 +58,11 @@ class SynthConfig:
     max_grade_range: tuple[float, float] = (0.015, 0.05)
     grid: BEVGrid = field(default=TARGET_GRID)
 
+    def __post_init__(self) -> None:
+        if self.n_frames < 2:  # a drive needs two poses (speeds, body motion): one frame is no clip
+            raise InputError(f"duration: {self.duration_s:g} s at {self.rate_hz:g} Hz is {self.n_frames} frame; "
+                             f"a synthetic clip needs at least 2 (a duration of {1 / self.rate_hz:.3g} s or more)")
+
     @property
     def n_frames(self) -> int:
         return int(round(self.duration_s * self.rate_hz)) + 1
@@ -212,7 +217,7 @@ class SyntheticSequence:
         ]
         # Body pitch and roll on the suspension: smooth noise plus pitch from braking/acceleration.
         accel = np.gradient(self.trajectory.speeds, times)
-        smooth = np.ones(9) / 9
+        smooth = np.ones(min(9, len(times))) / min(9, len(times))  # a clip shorter than the kernel keeps its length
         pitch = np.convolve(rng.normal(0, 0.5, len(times)), smooth, "same") + 0.25 * accel
         roll = np.convolve(rng.normal(0, 0.3, len(times)), smooth, "same")
         self._body = [make_rigid(rotation_from_rpy(np.radians(r), np.radians(p), 0.0), np.zeros(3)) for r, p in zip(roll, pitch)]

@@ -155,3 +155,12 @@ def test_gentle_slopes_keep_labels_on_the_road():
         on_road += int(((at_ids[free] == GROUND_ID) & np.isin(at_cls[free], list(ROAD))).sum())
     print(f"slopes: on road {on_road}/{total}")
     assert total > 200 and on_road / total > 0.95
+
+
+def test_a_clip_shorter_than_the_body_motion_filter_is_made_and_one_frame_is_refused():
+    from lanegraph.errors import InputError
+
+    short = SyntheticSequence(5, SynthConfig(width=160, height=96, duration_s=0.3))  # 5 frames, a 9-tap filter
+    assert len(short.frames) == 5 and short.image(4).shape == (96, 160, 3)
+    with pytest.raises(InputError, match=r"duration: 0.01 s at 12 Hz is 1 frame; a synthetic clip needs at least 2"):
+        SynthConfig(width=160, height=96, duration_s=0.01)  # refused where the clip is described
