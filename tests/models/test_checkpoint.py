@@ -284,11 +284,11 @@ def test_a_checkpoint_json_without_a_key_it_needs_or_with_a_wrong_type_is_one_li
 
 @pytest.mark.parametrize("change, message", [
     ({"d_model": 2048, "ffn_dim": 4096}, r"weights do not fit the configured model: model/\S+ is \[[\d, ]+\] in the file"),
-    ({"n_queries": 1000}, r"weights do not fit the configured model: model/transformer\.\S+ is \[4, 32\]"),
+    ({"n_queries": 400}, r"weights do not fit the configured model: model/transformer\.\S+ is \[4, 32\]"),
     ({"feature_channels": 1024}, "weights do not fit the configured model"),
     ({"n_encoder": 40}, r"weights do not fit the configured model \(tensors: \d+ missing"),
     ({"d_model": 16384}, "model.d_model: 16384 is above the limit of 4096"),
-    ({"n_queries": 100_000}, "model.n_queries: 100000 is above the limit of 2000"),
+    ({"n_queries": 100_000}, "model.n_queries: 100000 is above the limit of 500"),
     ({"image_width": 16384, "image_height": 16384}, "model.image_width × model.image_height: 16384 × 16384"),
 ])
 def test_a_config_that_asks_for_more_than_the_weights_hold_is_refused_before_the_model_is_built(saved, monkeypatch,
