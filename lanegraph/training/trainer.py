@@ -137,6 +137,9 @@ class Trainer:
                                         frames_per_sequence=d.val_frames_per_sequence)
         if not len(self.train_set):
             raise InputError(f"data.train: {d.train} has no labelled frames")
+        if not len(self.val_set):  # every validation would score nothing: M-F 0, and "best" never chosen
+            raise InputError(f"data.val: {d.val} has no labelled frames in its val split "
+                             f"({len(self.val_set.sequences)} sequence(s)); give data.val a dataset with a val split")
         self.model = build_model(cfg.model).to(self.device)
         if cfg.optim.init_from:
             self._init_from(cfg.optim.init_from)

@@ -317,3 +317,17 @@ def test_train_into_a_run_folder_in_use_exits_2_with_one_line(data, tmp_path):
     assert res.stderr.strip() == (f"lanegraph train: error: {run}: another training (pid {os.getpid()}) is writing "
                                   "into this run folder; wait for it to end or give another --out")
     assert not (run / "log.jsonl").exists()
+
+
+def test_an_empty_validation_split_is_refused_before_training(data, tmp_path):
+    """A dataset without val sequences would validate to M-F 0 at every step: refused, naming data.val."""
+    from lanegraph.sim.dataset_writer import generate_dataset
+    from lanegraph.sim.world import SynthConfig
+
+    train_only = tmp_path / "train-only"
+    generate_dataset(train_only, 1, seed=41, config=SynthConfig(width=160, height=96, duration_s=2.0), val_fraction=0.0,
+                     progress=False)
+    overrides = [o for o in _overrides(data, steps=1) if not o.startswith("data.val=")] + [f"data.val={train_only}"]
+    with pytest.raises(InputError, match=r"^data\.val: .*train-only has no labelled frames in its val split \(0 sequence"):
+        Trainer(load_config(None, overrides), tmp_path / "run")
+    assert not (tmp_path / "run" / "log.jsonl").exists()
