@@ -90,18 +90,23 @@ def test_benchmark_splits_are_fixed_and_disjoint():
         open_sequences("synthetic:nope")
 
 
-def test_cached_sequences_read_each_frame_once_and_stay_bounded():
-    from lanegraph.data.dataset import cached_sequences
-
-    seq = LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))
-    calls = []
-    original = seq.image
+def _count_calls(seq, method: str) -> list:
+    """Wrap ``seq.<method>(position)`` so that every call's position is recorded in the returned list."""
+    calls, original = [], getattr(seq, method)
 
     def counting(position):
         calls.append(position)
         return original(position)
 
-    seq.image = counting
+    setattr(seq, method, counting)
+    return calls
+
+
+def test_cached_sequences_read_each_frame_once_and_stay_bounded():
+    from lanegraph.data.dataset import cached_sequences
+
+    seq = LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))
+    calls = _count_calls(seq, "image")
     (cached,) = cached_sequences([seq], max_frames=16)
     ds = LaneGraphDataset([cached], FrameSampling(1, 1, spacing_s=1.0))
     plain = LaneGraphDataset([LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))],
@@ -121,14 +126,7 @@ def test_cached_sequences_keep_frame_lists_and_labels_once_read():
     from lanegraph.data.dataset import cached_sequences
 
     seq = LazySyntheticSequence(23, SynthConfig(width=160, height=96, duration_s=4.0))
-    calls = []
-    original = seq.label
-
-    def counting(position):
-        calls.append(position)
-        return original(position)
-
-    seq.label = counting
+    calls = _count_calls(seq, "label")
     (cached,) = cached_sequences([seq], max_frames=None)
     first = [cached.label(p) for p in cached.labelled_positions()]
     again = [cached.label(p) for p in cached.labelled_positions()]
