@@ -95,6 +95,7 @@ def test_bench_model_streams_a_resample_model(tiny_resample_checkpoint):
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
     assert set(out["ms_per_output"]["streaming"]) == {"1", "3", "5", "8"} and out["max_abs_diff"] <= 1e-5
+    assert out["streaming_8_over_1"] == round(out["ms_per_output"]["streaming"]["8"] / out["ms_per_output"]["streaming"]["1"], 3)
 
 
 def test_export_writes_onnx_that_onnxruntime_reproduces(tiny_resample_checkpoint, tiny_checkpoint, tmp_path):

@@ -104,7 +104,7 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
     models with ``alignment="resample"``): frames are pushed one at a time into a
     :class:`~lanegraph.inference.streaming.StreamingPredictor` with T − 1 past frames, so an output costs one
     backbone pass plus re-aligning T cached maps; ``max_abs_diff`` is the largest difference of
-    control points between the two ways on the same frames (T = 3). Frames of the synthetic
+    control points between the two ways on the same frames (T = 3 and the longest streaming window). Frames of the synthetic
     benchmark's size, resized inside the model as in evaluation; medians of ``repeats`` runs after a
     warm-up. Without a checkpoint, the shipped one (``lanegraph/shipped/synthetic.json``, package data) is timed.
     """
@@ -180,11 +180,13 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
                 sync()
                 if k >= t:  # the window is full (one more frame as warm-up)
                     times[t].append(time.perf_counter() - t0)
-                if t == 3 and k in (t, n - 1) and graph is not None:
+                if t in (3, max(streaming_frames)) and k in (t, n - 1) and graph is not None:
                     max_diff = max(max_diff, float(np.abs(graph.control_points - recompute(t, k).control_points).max()))
         ms["streaming"] = {str(t): round(1000 * float(np.median(v)), 1) for t, v in times.items()}
         result["max_abs_diff"] = max_diff
-        result["streaming_3_over_1"] = round(ms["streaming"]["3"] / ms["streaming"]["1"], 3) if "3" in ms["streaming"] else None
+        for t in (3, 8):  # the window a causal user runs, and the long one (issue 22's target: at most 1.3)
+            key = f"streaming_{t}_over_1"
+            result[key] = round(ms["streaming"][str(t)] / ms["streaming"]["1"], 3) if str(t) in ms["streaming"] else None
         onnx_ms = _onnxruntime_ms(checkpoint or SHIPPED_CHECKPOINT, frames, repeats)
         if onnx_ms is not None:
             ms["onnxruntime_streaming"] = onnx_ms

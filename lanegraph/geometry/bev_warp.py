@@ -159,6 +159,27 @@ def warp_to_bev(
         return bev * mask, mask
 
 
+def resample_sampling_grid(src_from_dst_ground: torch.Tensor, grid: BEVGrid, dtype: torch.dtype,
+                           device: torch.device | str | None = None) -> torch.Tensor:
+    """Where each cell of ``grid`` in the destination frame lies on the source frame's ``grid``:
+    (N, 4, 4) destination cam-ground → source cam-ground → ``grid_sample``'s (N, Y, X, 2) in [-1, 1], as
+    ``dtype`` on ``device`` (the transform's when None).
+
+    The points are computed in the transform's precision (float64 where the caller keeps it so): then
+    two ways of deriving the same transform in float64 sample the same points, and masks thresholded at
+    0.5 do not flip at their edges (what makes streaming outputs equal recomputed ones).
+    """
+    geo = torch.promote_types(src_from_dst_ground.dtype, dtype)
+    device = src_from_dst_ground.device if device is None else device
+    centers = torch.as_tensor(grid.cell_centers(), dtype=geo, device=device)  # (Y, X, 2)
+    rot = src_from_dst_ground[:, :3, :3].to(device, geo)
+    trans = src_from_dst_ground[:, :3, 3].to(device, geo)
+    x, z = centers[..., 0], centers[..., 1]
+    pts = (x[None, ..., None] * rot[:, None, None, :, 0] + z[None, ..., None] * rot[:, None, None, :, 2]
+           + trans[:, None, None, :])  # (N, Y, X, 3) ground points (x, 0, z) in the source frame
+    return (2.0 * grid.normalized_from_metric(pts[..., [0, 2]]) - 1.0).to(dtype)
+
+
 def resample_bev(
     bev: torch.Tensor, mask: torch.Tensor, src_from_dst_ground: torch.Tensor, grid: BEVGrid
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -181,21 +202,10 @@ def resample_bev(
         raise ValueError(f"expected mask (N, 1, Y, X) and src_from_dst_ground (N, 4, 4) with N = {n}, got "
                          f"{tuple(mask.shape)} and {tuple(src_from_dst_ground.shape)}")
     # In float32 at least and outside autocast, as the warp (see warp_to_bev).
-    # The sampling points in the transform's precision (float64 where the caller keeps it so): then two
-    # ways of deriving the same transform in float64 sample the same points, and masks thresholded at
-    # 0.5 do not flip at their edges (what makes streaming outputs equal recomputed ones).
     with torch.autocast(bev.device.type, enabled=False):
-        dtype, device = torch.promote_types(bev.dtype, torch.float32), bev.device
-        geo = torch.promote_types(src_from_dst_ground.dtype, dtype)
-        bev = bev.to(dtype)
-        centers = torch.as_tensor(grid.cell_centers(), dtype=geo, device=device)  # (Y, X, 2)
-        rot = src_from_dst_ground[:, :3, :3].to(geo)
-        trans = src_from_dst_ground[:, :3, 3].to(geo)
-        x, z = centers[..., 0], centers[..., 1]
-        pts = (x[None, ..., None] * rot[:, None, None, :, 0] + z[None, ..., None] * rot[:, None, None, :, 2]
-               + trans[:, None, None, :])  # (N, Y, X, 3) ground points (x, 0, z) in the source frame
-        sample = (2.0 * grid.normalized_from_metric(pts[..., [0, 2]]) - 1.0).to(dtype)  # grid_sample's [-1, 1]
-        out = F.grid_sample(bev, sample, mode="bilinear", padding_mode="zeros", align_corners=False)
+        dtype = torch.promote_types(bev.dtype, torch.float32)
+        sample = resample_sampling_grid(src_from_dst_ground, grid, dtype, bev.device)
+        out = F.grid_sample(bev.to(dtype), sample, mode="bilinear", padding_mode="zeros", align_corners=False)
         seen = F.grid_sample(mask.to(dtype), sample, mode="bilinear", padding_mode="zeros", align_corners=False)
         m = (seen > 0.5).to(dtype)
         return out * m, m

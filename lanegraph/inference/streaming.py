@@ -3,8 +3,9 @@
 :class:`StreamingPredictor` keeps, per frame, the model's own-BEV map (image encoder → ground warp
 into the frame's own cam-ground BEV → residual block, :meth:`TemporalBEVModel.own_frame_maps`) and
 its pose. An output for a reference frame re-aligns the cached maps of the frames it uses into the
-reference's BEV (:meth:`TemporalBEVModel.align_own_maps`, as the model's forward does) and decodes them — the same computation as the model's forward with
-``alignment="resample"``, so the outputs are the recomputed ones. Causal use (``future=0``) gives
+reference's BEV and takes their maximum frame by frame (:meth:`TemporalBEVModel.align_and_aggregate`: the
+numbers of the model's forward, without stacking the window), then decodes — the same computation as the
+model's forward with ``alignment="resample"``, so the outputs are the recomputed ones. Causal use (``future=0``) gives
 the graph of the newest frame; with ``future = L`` the graph of the frame L spacings back.
 Memory: only the frames the window can still use are kept.
 """
@@ -112,9 +113,9 @@ class StreamingPredictor:
         cam_from_ref = cam_from_reference_ground(self.camera.ego_from_cam, np.stack([f.world_from_ego for f in chosen]),
                                                  ref.world_from_ego)
         ref_place = next(k for k, f in enumerate(chosen) if f is ref)
-        bev, mask = self.model.align_own_maps(torch.cat([f.bev for f in chosen]), torch.cat([f.mask for f in chosen]),
-                                              torch.from_numpy(cam_from_ref)[None], torch.tensor([ref_place]))
-        out = self.model.decode(bev[None], mask[None])
+        bev, count = self.model.align_and_aggregate([f.bev for f in chosen], [f.mask for f in chosen],
+                                                    torch.from_numpy(cam_from_ref)[None], ref_place)
+        out = self.model.decode_aggregated(bev, count)
         graph = outputs_to_lane_graphs(out)[0]
         graph.extras["timestamp_s"] = ref.timestamp_s
         return graph

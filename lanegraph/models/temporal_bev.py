@@ -19,12 +19,14 @@ on the token grid) out of the transformer's attention as keys (a sample with no 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from lanegraph.geometry.bev_grid import BEVGrid
-from lanegraph.geometry.bev_warp import VisibilityLimits, resample_bev, warp_to_bev
+from lanegraph.geometry.bev_warp import VisibilityLimits, resample_bev, resample_sampling_grid, warp_to_bev
 from lanegraph.models.heads import LaneHeads
 from lanegraph.models.image_encoder import ImageEncoder, fit_images_to_model
 from lanegraph.models.positional_encoding import sine_embedding_2d
@@ -103,9 +105,9 @@ class TemporalBEVModel(nn.Module):
             mask = mask * frame_mask[:, :, None, None, None].to(mask.dtype)
         count = mask.sum(dim=1)  # (B, 1, Y, X)
         if self.aggregation == "max":
-            neg = torch.finfo(bev.dtype).min
-            out = torch.where(mask > 0, bev, torch.full_like(bev, neg)).amax(dim=1)
-            out = torch.where(count > 0, out, torch.zeros_like(out))
+            # masked_fill, not where with a filled copy: the same values and gradients, one pass less
+            out = bev.masked_fill(mask <= 0, torch.finfo(bev.dtype).min).amax(dim=1)
+            out = out.masked_fill(count <= 0, 0.0)
         else:
             out = (bev * mask).sum(dim=1) / count.clamp_min(1.0)
         return out, count
@@ -172,6 +174,36 @@ class TemporalBEVModel(nn.Module):
         own_from_ref = torch.linalg.inv(cam_from_own.double())[:, None] @ cam_from_ref_ground.double()
         return resample_bev(own, own_mask, own_from_ref.flatten(0, 1), self.fov_grid)  # float64 geometry
 
+    @torch.no_grad()
+    def align_and_aggregate(self, own: Sequence[torch.Tensor], own_mask: Sequence[torch.Tensor],
+                            cam_from_ref_ground: torch.Tensor, ref: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """One sample at inference: T frames' maps in their own BEV, each (1, C, Y, X) with its mask (1, 1, Y, X),
+        ``cam_from_ref_ground`` (1, T, 4, 4), ``ref`` the reference's place → what :meth:`align_own_maps`
+        then :meth:`aggregate` give, (1, C, Y, X) and the count (1, 1, Y, X), bit for bit.
+
+        Frame by frame into one running maximum: no (T, C, Y, X) stack is built, whose memory traffic
+        made a long window cost most of an output (the mean aggregation takes the stacked way).
+        """
+        if self.aggregation != "max":
+            bev, mask = self.align_own_maps(torch.cat(list(own)), torch.cat(list(own_mask)), cam_from_ref_ground,
+                                            torch.tensor([ref]))
+            return self.aggregate(bev[None], mask[None], None)
+        cam_from_own = cam_from_ref_ground[:, ref]  # the camera mounting (as camera_mounting)
+        own_from_ref = torch.linalg.inv(cam_from_own.double())[:, None] @ cam_from_ref_ground.double()
+        first = own[0]
+        dtype = torch.promote_types(first.dtype, torch.float32)
+        with torch.autocast(first.device.type, enabled=False):  # as resample_bev
+            sample = resample_sampling_grid(own_from_ref.flatten(0, 1), self.fov_grid, dtype, first.device)
+            seen = F.grid_sample(torch.cat(list(own_mask)).to(dtype), sample, mode="bilinear", padding_mode="zeros",
+                                 align_corners=False) > 0.5  # (T, 1, Y, X)
+            count = seen.sum(dim=0, keepdim=True, dtype=dtype)
+            out = None
+            for k, bev in enumerate(own):
+                aligned = F.grid_sample(bev.to(dtype), sample[k:k + 1], mode="bilinear", padding_mode="zeros",
+                                        align_corners=False).masked_fill_(~seen[k:k + 1], torch.finfo(dtype).min)
+                out = aligned if out is None else torch.maximum(out, aligned, out=out)
+            return out.masked_fill_(count <= 0, 0.0), count
+
     def own_frame_maps(self, images: torch.Tensor, K: torch.Tensor, cam_from_own_ground: torch.Tensor
                        ) -> tuple[torch.Tensor, torch.Tensor]:
         """images (N, 3, H, W) at the model's size, K (N, 3, 3), cam_from_own_ground (N, 4, 4) → each frame's
@@ -187,8 +219,11 @@ class TemporalBEVModel(nn.Module):
 
     def decode(self, bev: torch.Tensor, mask: torch.Tensor, frame_mask: torch.Tensor | None = None) -> dict:
         """Frames' BEV maps in the reference frame (B, T, C, Y, X) with masks (B, T, 1, Y, X) → outputs."""
+        return self.decode_aggregated(*self.aggregate(bev, mask, frame_mask))
+
+    def decode_aggregated(self, bev: torch.Tensor, count: torch.Tensor) -> dict:
+        """The aggregated BEV (B, C, Y, X) and how many frames saw each cell (B, 1, Y, X) → outputs."""
         b = bev.shape[0]
-        bev, count = self.aggregate(bev, mask, frame_mask)
         x = self.bev_cnn(bev)  # (B, D, y, x)
         d, (y, xw) = self.bev_cnn[-1].out_channels, x.shape[2:]  # d a Python int: the embedding checks it
         pos = sine_embedding_2d(y, xw, d, device=x.device).flatten(1).T[None].expand(b, -1, -1)  # (B, y·x, D)

@@ -7,6 +7,7 @@ from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
 from lanegraph.data.synthetic_splits import LazySyntheticSequence
 from lanegraph.geometry.bev_grid import BEVGrid
 from lanegraph.models.decoding import outputs_to_lane_graphs
+from lanegraph.models.image_encoder import fit_images_to_model
 
 
 @pytest.mark.parametrize("alignment", ["warp", "resample"])
@@ -232,6 +233,26 @@ def test_without_padding_the_outputs_are_the_plain_per_frame_computation():
         masked = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask)
     for k in ("control_points", "existence_logits", "edge_logits"):
         assert torch.equal(plain[k], masked[k])
+
+
+@pytest.mark.parametrize("aggregation", ["max", "mean"])
+def test_aligning_and_aggregating_frame_by_frame_gives_the_stacked_numbers_bit_for_bit(aggregation):
+    """What the streaming predictor uses at long windows: the same aggregated BEV and counts as
+    align_own_maps + aggregate on the stacked window, including cells no frame saw and negative maxima."""
+    model = tiny_model(alignment="resample", aggregation=aggregation).eval()
+    b = batch(4, 2, n=1)  # 7 frames, the reference at place 4
+    ref = int(b.ref[0])
+    with torch.no_grad():
+        cam_from_own = model.camera_mounting(b.cam_from_ref_ground, b.ref).repeat_interleave(7, dim=0)
+        images, K = fit_images_to_model(b.images.flatten(0, 1), b.K.flatten(0, 1), model.image_size)
+        own, own_mask = model.own_frame_maps(images, K, cam_from_own)
+        own = own - 0.5 * own.abs().amax()  # seen cells with negative values only: the maximum must not pick an unseen 0
+        stacked, masks = model.align_own_maps(own, own_mask, b.cam_from_ref_ground, b.ref)
+        want, want_count = model.aggregate(stacked[None], masks[None], None)
+        got, count = model.align_and_aggregate(list(own.split(1)), list(own_mask.split(1)), b.cam_from_ref_ground, ref)
+    assert (want_count == 0).any() and (want_count > 1).any() and (want < 0).any()
+    assert torch.equal(count, want_count)
+    assert torch.equal(got, want)
 
 
 # ------------------------------------------------------------------ mask_unseen
