@@ -297,7 +297,7 @@ def _cmd_map(args: argparse.Namespace) -> int:
                          every=args.every, past=args.past, future=args.future, spacing_s=args.spacing,
                          method=args.method, split=args.split, settings=settings, progress=not args.quiet,
                          video=args.video, poses=args.poses, camera=args.camera, fps=args.fps,
-                         time_offset_s=args.time_offset)
+                         time_offset_s=args.time_offset, truth_map=args.truth_map)
     if args.json:
         print(json.dumps(result))
     elif "scores" in result:
@@ -648,6 +648,9 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--method", choices=["model", "postmerge"], default="model")
     mp.add_argument("--min-support", type=COUNT, default=3,
                     help="frames that must see a lane for it to stay in the map (default: %(default)s)")
+    mp.add_argument("--truth-map", metavar="GEOJSON",
+                    help="score against this true map (world frame, map.geojson's format) instead of the drive's own "
+                         "(synthetic drives and sequences written by synth carry theirs)")
     mp.add_argument("--json", action="store_true")
     mp.add_argument("--quiet", action="store_true")
     mp.set_defaults(func=_cmd_map)

@@ -5,6 +5,7 @@ DIR/dataset.json            {"format": "lanegraph-sequences/1", "bev": {...}, "s
 DIR/<seq>/camera.json       {"K": 3x3, "width": W, "height": H, "ego_from_cam": 4x4, "distortion": [k1, k2, p1, p2, ...] (optional)}
 DIR/<seq>/frames.jsonl      {"index": i, "timestamp_s": t, "image": "images/000120.jpg", "world_from_ego": 4x4, "keyframe": bool}
 DIR/<seq>/labels.jsonl      lane graph of each labelled frame, sample_id "<seq>/<index>"
+DIR/<seq>/map.geojson       (optional) the drive's true lane map in the world frame (lanegraph.graph.map_files)
 DIR/<seq>/images/...
 ```
 
@@ -38,6 +39,8 @@ from lanegraph.geometry.camera import Camera, Undistorter
 from lanegraph.geometry.rigid_transform import check_rigid
 from lanegraph.graph.files import write_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.graph.lane_map import WorldLane
+from lanegraph.graph.map_files import SEQUENCE_MAP_FILE, read_map_geojson, write_map_geojson
 from lanegraph.input_files import (
     MAX_IMAGE_PIXELS,
     image_size,
@@ -114,6 +117,9 @@ def write_sequence(
                 on_frame()
         atomic_write_text(tmp / "frames.jsonl", "\n".join(lines) + "\n")
         write_lane_graphs(tmp / "labels.jsonl", labels)
+        true_lanes = sequence.true_map() if hasattr(sequence, "true_map") else None  # synthetic worlds know theirs
+        if true_lanes:
+            write_map_geojson(tmp / SEQUENCE_MAP_FILE, true_lanes, sequence.name)
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
@@ -256,6 +262,12 @@ class DiskSequence:
 
     def labelled_positions(self) -> list[int]:
         return sorted(self._labels)
+
+    def true_map(self) -> list[WorldLane] | None:
+        """The drive's true lane map (world frame) where the folder has one (``map.geojson``, written by
+        ``lanegraph synth``), else None."""
+        path = self.folder / SEQUENCE_MAP_FILE
+        return read_map_geojson(path) if path.exists() else None
 
 
 @dataclass

@@ -68,6 +68,10 @@ class LazySyntheticSequence:
     def label(self, position: int):
         return self.built.label(position) if position % self.config.keyframe_every == 0 else None
 
+    def true_map(self, near_m: float = 100.0):
+        """The world's lanes near the drive (:meth:`SyntheticSequence.true_map`)."""
+        return self.built.true_map(near_m)
+
     def labelled_positions(self) -> list[int]:
         return list(range(0, self.config.n_frames, self.config.keyframe_every))
 

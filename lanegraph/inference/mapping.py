@@ -40,18 +40,19 @@ def drive_graphs(model, seq, past: int, future: int, spacing_s: float, every: in
         yield with_pose(decide(pred.graph), frame.world_from_ego, seq.camera.ego_from_cam, frame.timestamp_s)
 
 
-def true_map(seq, area) -> list[WorldLane] | None:
-    """The sequence's true lanes inside ``area``, where it knows its map (synthetic and replayed drives), else None."""
+def true_map(seq, area, truth: list[WorldLane] | None = None) -> list[WorldLane] | None:
+    """The true lanes inside ``area``: ``truth`` (a map file's lanes) if given, else the sequence's own where
+    it knows its map (synthetic drives; sequence folders with a ``map.geojson``), else None."""
     from lanegraph.graph.seen_area import clip_map
 
-    seq = getattr(seq, "seq", seq)  # a CachedFrames wrapper
-    built = getattr(seq, "built", seq)  # a lazily built synthetic sequence, or the sequence itself
-    network, terrain = getattr(built, "network", None), getattr(built, "terrain", None)
-    if network is None or terrain is None:
-        return None
-    lines = [np.concatenate([lane.centerline, terrain.height(lane.centerline)[:, None]], axis=1)
-             for lane in network.lanes]
-    return clip_map(lines, [lane.successors for lane in network.lanes], area)
+    if truth is None:
+        seq = getattr(seq, "seq", seq)  # a CachedFrames wrapper
+        truth = seq.true_map() if hasattr(seq, "true_map") else None
+        if truth is None:
+            return None
+    index = {lane.id: k for k, lane in enumerate(truth)}
+    return clip_map([lane.points for lane in truth], [[index[j] for j in lane.successors if j in index] for lane in truth],
+                    area)
 
 
 def clip_lanes(lanes: list[WorldLane], area) -> list[WorldLane]:
@@ -63,37 +64,26 @@ def clip_lanes(lanes: list[WorldLane], area) -> list[WorldLane]:
                     area, min_length_m=0.0)
 
 
-def map_geojson(lanes: list[WorldLane], name: str) -> dict:
-    """The map as a GeoJSON FeatureCollection in the world frame: one LineString per lane ([x, y, z] metres),
-    with its successors (feature ids), how many frames supported it, its mean score and length."""
-    from lanegraph.graph.world_frame import WORLD_FRAME
-
-    features = [{"type": "Feature", "id": lane.id,
-                 "geometry": {"type": "LineString", "coordinates": np.round(lane.points, 3).tolist()},
-                 "properties": {"lane": lane.id, "successors": list(lane.successors), "support": lane.support,
-                                "score": round(float(lane.score), 4), "length_m": round(lane.length_m, 2)}}
-                for lane in lanes]
-    return {"type": "FeatureCollection", "properties": {
-        "drive": name, "frame": WORLD_FRAME, "units": "m", "axes": ["x", "y", "z"],
-        "note": "coordinates in the poses' world frame (metres), not WGS84 longitude/latitude"}, "features": features}
-
-
 def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: str | Path, sequence: str | None = None,
                 every: int = 1, past: int | None = None, future: int | None = None, spacing_s: float | None = None,
                 method: str = "model", split: str | None = None, settings: FusionSettings = FusionSettings(),
                 progress: bool = True, video: str | Path | None = None, poses: str | Path | None = None,
-                camera: str | Path | None = None, fps: float | None = None, time_offset_s: float = 0.0) -> dict:
+                camera: str | Path | None = None, fps: float | None = None, time_offset_s: float = 0.0,
+                truth_map: str | Path | None = None) -> dict:
     """``lanegraph map``: one drive's fused lane map in ``out_dir`` (see the module's text); returns the summary.
 
     The drive is ``input_path`` (a dataset, sequence or image folder, or ``synthetic:<split>``; one
     sequence of it) or a ``video`` with its ``poses`` and ``camera`` (streamed and causal, as
     ``predict --video``: every ``every``-th frame pushed). ``out_dir`` must not hold a map already (one
     writer, no mix of two runs): everything is written in a staging folder and moved into place at the
-    end, the summary last.
+    end, the summary last. ``truth_map``: a map GeoJSON in the poses' world frame
+    (:mod:`lanegraph.graph.map_files`, the format ``map.geojson`` has) to score against instead of the
+    sequence's own true map; read before anything runs.
     """
     from lanegraph.atomic_files import atomic_write_text, check_can_create, move_into_place, staging_folder
     from lanegraph.graph.seen_area import seen_area
     from lanegraph.graph.lanelet2_export import write_lanelet2_osm
+    from lanegraph.graph.map_files import read_map_geojson, write_map_geojson
     from lanegraph.graph.world_frame import graph_pose
     from lanegraph.inference.predict import METHODS
     from lanegraph.metrics.drive_map import score_drive_map
@@ -108,6 +98,7 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
     if (out / MAP_SUMMARY).exists() or (out / MAP_GEOJSON).exists():
         raise InputError(f"{out}: holds a map already (map.json / map.geojson); give an empty or new --out")
     check_can_create(out, folder=True)
+    given_truth = read_map_geojson(truth_map) if truth_map is not None else None
     model, config, _ = load_model(checkpoint)
     d = config.data
     past = d.past if past is None else past
@@ -146,15 +137,16 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
         if not frames:
             raise InputError(f"{video if video is not None else input_path}: the drive {name} gave no frame to map")
         area = seen_area(camera_used, poses_seen)
-        truth = true_map(seq, area) if seq is not None else None
+        truth = true_map(seq, area, given_truth) if seq is not None or given_truth is not None else None
         summary = {"drive": name, "checkpoint": str(checkpoint), "frames": frames, "every": every,
                    "window": {"past": past, "future": future, "spacing_s": spacing}, "method": method,
                    "detections": detections, "lanes": len(lanes), "edges": sum(len(l.successors) for l in lanes),
                    "length_m": round(sum(l.length_m for l in lanes), 1), "seen_area_m2": round(float(area.area), 1),
-                   "frame": "world", "settings": settings.__dict__}
+                   "frame": "world", "settings": settings.__dict__,
+                   "truth": None if truth is None else (str(truth_map) if truth_map is not None else "sequence")}
         if truth is not None:
             summary["scores"] = score_drive_map(clip_lanes(lanes, area), truth)
-        atomic_write_text(staging / MAP_GEOJSON, json.dumps(map_geojson(lanes, name)) + "\n")
+        write_map_geojson(staging / MAP_GEOJSON, lanes, name)
         write_lanelet2_osm(staging / MAP_OSM, lanes)
         map_picture(staging / MAP_PICTURE, lanes, np.array([p[:3, 3] for p in poses_seen]), truth, title=name)
         summary["seconds"] = {"total": round(time.perf_counter() - t0, 2), "fusion": round(fuse_s, 3)}

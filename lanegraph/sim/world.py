@@ -31,6 +31,7 @@ from lanegraph.geometry.rigid_transform import (
     transform_points,
 )
 from lanegraph.graph.lane_graph import LaneGraph
+from lanegraph.graph.lane_map import WorldLane
 from lanegraph.sim.driving import drive, random_route, route_polyline
 from lanegraph.sim.ground_texture import GroundStyle, paint_ground
 from lanegraph.sim.renderer import LightStyle, SceneRenderer
@@ -302,3 +303,18 @@ class SyntheticSequence:
                        for lane in lanes]
         return label_from_map(centerlines, [lane.successors for lane in lanes], self.world_from_cam_ground(index),
                               self.camera, self.config.grid, self.config.min_lane_length_m, f"{self.name}/{index:06d}")
+
+    def true_map(self, near_m: float = 100.0) -> list[WorldLane]:
+        """The world's lanes the drive passes within ``near_m`` of (whole lanes, world polylines (M, 3) on
+        the terrain, successors among them): the true map a drive's fused map is scored on (clipped to
+        the area the camera saw by the scorer)."""
+        from scipy.spatial import cKDTree
+
+        path = cKDTree(np.array([f.world_from_ego[:2, 3] for f in self.frames]))
+        lanes = self.network.lanes
+        kept = [k for k, lane in enumerate(lanes)
+                if np.isfinite(path.query(lane.centerline, distance_upper_bound=near_m)[0]).any()]
+        new_id = {k: i for i, k in enumerate(kept)}
+        return [WorldLane(new_id[k], np.concatenate([lanes[k].centerline, self.terrain.height(lanes[k].centerline)[:, None]],
+                                                    axis=1), 1, 1.0, [new_id[j] for j in lanes[k].successors if j in new_id])
+                for k in kept]

@@ -30,6 +30,19 @@ def test_round_trip(seq_dir):
     assert seq.image(3).shape == (96, 160, 3)
 
 
+def test_a_written_synthetic_drive_carries_its_true_map(seq_dir):
+    from lanegraph.sim.world import SyntheticSequence
+
+    want = SyntheticSequence(2, SynthConfig(width=160, height=96, duration_s=1.0)).true_map()
+    got = DiskSequence(seq_dir).true_map()
+    assert len(got) == len(want) > 0
+    for a, b in zip(got, want):
+        assert a.id == b.id and a.successors == b.successors
+        np.testing.assert_allclose(a.points, b.points, atol=1e-3)  # written to the millimetre
+    (seq_dir / "map.geojson").unlink()
+    assert DiskSequence(seq_dir).true_map() is None  # a folder without one: no map, no error
+
+
 @pytest.mark.parametrize(
     "change, message",
     [

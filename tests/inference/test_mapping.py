@@ -39,12 +39,27 @@ def test_map_writes_its_outputs_and_refuses_to_mix_two_runs(tiny_checkpoint, tin
     assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)  # no staging folder, no lanes.jsonl left
     n_frames = len(open_prediction_input(tiny_dataset, "val")[0].frames)
     assert summary["frames"] == len(range(0, n_frames, 3))
-    assert "scores" not in summary  # a sequence on disk does not know its map
+    assert summary["truth"] == "sequence" and "GEO" in summary["scores"]  # synth wrote the drive's map.geojson
     collection = json.loads((out / "map.geojson").read_text())
     assert collection["properties"]["frame"] == "world" and len(collection["features"]) == summary["lanes"]
     assert json.loads((out / "map.json").read_text())["drive"] == summary["drive"]
     with pytest.raises(InputError, match="holds a map already"):
         run_mapping(tiny_checkpoint, tiny_dataset, out, split="val", progress=False)
+
+
+def test_map_scores_against_a_given_true_map_read_before_anything_runs(tiny_checkpoint, tiny_dataset, tmp_path):
+    first = run_mapping(tiny_checkpoint, tiny_dataset, tmp_path / "a", split="val", every=3, progress=False)
+    truth = tiny_dataset / first["drive"] / "map.geojson"
+    given = run_mapping(tiny_checkpoint, tiny_dataset, tmp_path / "b", split="val", every=3, progress=False,
+                        truth_map=truth)
+    assert given["truth"] == str(truth) and given["scores"] == first["scores"]  # the same map, given as a file
+    bad = tmp_path / "bad.geojson"
+    collection = json.loads(truth.read_text())
+    collection["features"][0]["properties"]["successors"] = [10 ** 6]
+    bad.write_text(json.dumps(collection))
+    with pytest.raises(InputError, match=r"bad.geojson: features\[0\].properties.successors: no lane 1000000"):
+        run_mapping(tiny_checkpoint, tiny_dataset, tmp_path / "c", split="val", progress=False, truth_map=bad)
+    assert not (tmp_path / "c").exists()
 
 
 def test_map_asks_which_drive_and_names_the_choices(tiny_checkpoint, tiny_dataset, tmp_path):
