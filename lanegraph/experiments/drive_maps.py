@@ -7,11 +7,18 @@ graphs are fused (:func:`~lanegraph.graph.lane_map.fuse_drive`) and simply unite
 (:func:`~lanegraph.graph.lane_map.union_of_frames`), both cut to the seen area and scored
 (:func:`~lanegraph.metrics.drive_map.score_drive_map`). Prediction and fusion are timed in the same run,
 so ``fusion_over_predict`` is the share mapping adds to predicting the drive.
+
+With ``cache`` (a folder), each drive's posed graphs are kept there as ``<sequence>.jsonl`` beside a
+``<sequence>.json`` that says what made them (checkpoint, method, frames, window) and how long predicting
+took; a later run with the same settings reads them instead of predicting again — an interrupted run
+resumes, and other fusion settings are compared on the same graphs.
 """
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -23,13 +30,17 @@ SCORES = (("GEO-F 1 m", lambda s: s["GEO"]["1m"]["F"]), ("GEO-F 2 m", lambda s: 
 
 def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = None, every: int = 5,
                      method: str = "model", past: int | None = None, future: int | None = None,
-                     spacing_s: float | None = None, progress: bool = True) -> dict:
+                     spacing_s: float | None = None, progress: bool = True, cache: str | Path | None = None,
+                     settings=None) -> dict:
     """Fused and union maps of every sequence of ``synthetic:<split>`` (the first ``limit``); returns per-sequence
-    scores, their means over sequences, and the time split between predicting and fusing."""
+    scores, their means over sequences, and the time split between predicting and fusing. ``settings``: the
+    fusion's (:class:`~lanegraph.graph.lane_map.FusionSettings`, its defaults when None)."""
     from tqdm import tqdm
 
     from lanegraph.data.synthetic_splits import benchmark_sequences
-    from lanegraph.graph.lane_map import fuse_drive, union_of_frames
+    from lanegraph.geometry.bev_grid import TARGET_GRID
+    from lanegraph.graph.clipping import view_region
+    from lanegraph.graph.lane_map import FusionSettings, fuse_drive, union_of_frames
     from lanegraph.graph.seen_area import seen_area
     from lanegraph.graph.world_frame import graph_pose
     from lanegraph.inference.mapping import clip_lanes, drive_graphs, true_map
@@ -47,13 +58,20 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
     future = d.future if future is None else future
     spacing = d.eval_spacing_s if spacing_s is None else spacing_s
     per, predict_s, fuse_s = {}, 0.0, 0.0
+    settings = FusionSettings() if settings is None else settings
+    made_by = {"checkpoint": str(checkpoint), "method": method, "every": every,
+               "window": {"past": past, "future": future, "spacing_s": spacing}}
     for seq in tqdm(seqs, desc="bench map", disable=not progress):
-        t0 = time.perf_counter()
-        graphs = list(drive_graphs(model, seq, past, future, spacing, every, method))
+        graphs, seconds = _cached_graphs(cache, seq.name, made_by)
+        if graphs is None:
+            t0 = time.perf_counter()
+            graphs = list(drive_graphs(model, seq, past, future, spacing, every, method))
+            seconds = time.perf_counter() - t0
+            _keep_graphs(cache, seq.name, made_by, graphs, seconds)
         t1 = time.perf_counter()
-        fused = fuse_drive(graphs)
+        fused = fuse_drive(graphs, settings, view_region(seq.camera, TARGET_GRID).polygon())
         fuse_s += time.perf_counter() - t1
-        predict_s += t1 - t0
+        predict_s += seconds
         area = seen_area(seq.camera, [graph_pose(g) for g in graphs])
         truth = true_map(seq, area)
         per[seq.name] = {"fused": score_drive_map(clip_lanes(fused, area), truth),
@@ -62,9 +80,36 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
     means = {kind: {label: float(np.mean([get(p[kind]) for p in per.values()])) for label, get in SCORES}
              for kind in ("fused", "union")}
     return {"checkpoint": checkpoint, "split": split, "sequences": len(per), "every": every, "method": method,
-            "window": {"past": past, "future": future, "spacing_s": spacing}, "mean_over_sequences": means,
+            "window": {"past": past, "future": future, "spacing_s": spacing}, "settings": settings.__dict__,
+            "mean_over_sequences": means,
             "predict_s": round(predict_s, 2), "fusion_s": round(fuse_s, 3),
             "fusion_over_predict": fuse_s / predict_s if predict_s else 0.0, "per_sequence": per}
+
+
+def _cached_graphs(cache, name: str, made_by: dict):
+    """(graphs, seconds predicting them) from ``cache`` if it holds this drive's graphs made the same way, else (None, 0)."""
+    from lanegraph.graph.files import read_lane_graphs
+
+    if cache is None or not (Path(cache) / f"{name}.json").exists():
+        return None, 0.0
+    record = json.loads((Path(cache) / f"{name}.json").read_text())
+    if record.get("made_by") != made_by:
+        raise InputError(f"{Path(cache) / name}.json: made by {record.get('made_by')}, not {made_by}; "
+                         "give another --cache folder")
+    return read_lane_graphs(Path(cache) / f"{name}.jsonl"), float(record["predict_s"])
+
+
+def _keep_graphs(cache, name: str, made_by: dict, graphs, seconds: float) -> None:
+    """Write a drive's graphs, then the record that marks them complete."""
+    from lanegraph.atomic_files import atomic_write_text
+    from lanegraph.graph.files import write_lane_graphs
+
+    if cache is None:
+        return
+    Path(cache).mkdir(parents=True, exist_ok=True)
+    write_lane_graphs(Path(cache) / f"{name}.jsonl", graphs)
+    atomic_write_text(Path(cache) / f"{name}.json", json.dumps({"made_by": made_by, "predict_s": round(seconds, 3),
+                                                                 "frames": len(graphs)}) + "\n")
 
 
 def drive_maps_markdown(result: dict, command: str) -> str:

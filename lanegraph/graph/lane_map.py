@@ -61,6 +61,7 @@ class _Fused:
     direction_vote: float = 0.0  # > 0: frames saw it along ``points``' order; < 0: against it
     last_frame: int = 0
     successors: dict[int, float] = field(default_factory=dict)  # fused id → summed edge probability
+    in_view: int = 0  # frames whose view region held most of it (or that detected it)
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,9 @@ class FusionSettings:
     match_share: float = 0.3  # a lane matches a fused lane when this share of its points lie on it
     near_m: float = 20.0  # distance ahead at which a point's weight halves
     min_support: int = 3  # frames that must see a lane for it to stay in the map
+    # ... and the share of the frames whose view held it that must have detected it (with a view region
+    # given): a lane in view of 30 frames and found by 3 is a flicker, not a lane
+    min_detection_rate: float = 0.0
     min_edge_votes: float = 1.5  # summed edge probability an edge needs (about two frames' confident votes)
     join_m: float = 3.0  # an edge's lanes must meet within this
     retire_after: int = 20  # frames without a sighting before a lane may retire
@@ -134,8 +138,18 @@ class LaneMapFusion:
     by default they are kept in :attr:`retired` — so memory holds only the lanes around the car.
     """
 
-    def __init__(self, settings: FusionSettings = FusionSettings(), sink: Callable[[WorldLane], None] | None = None) -> None:
+    def __init__(self, settings: FusionSettings = FusionSettings(), sink: Callable[[WorldLane], None] | None = None,
+                 view_polygon: np.ndarray | None = None) -> None:
         self.settings = settings
+        # The area each frame's prediction covers, (K, 2) x, z in its cam-ground BEV (view_region(...).polygon()):
+        # with it, a lane's detection rate (frames that found it / frames that had it in view) is known.
+        self._view = None
+        if view_polygon is not None:
+            import shapely
+            from shapely.geometry import Polygon
+
+            self._view = Polygon(np.asarray(view_polygon, dtype=np.float64))
+            shapely.prepare(self._view)
         self.active: dict[int, _Fused] = {}
         self.retired: list[WorldLane] = []
         self._sink = sink or self.retired.append
@@ -175,7 +189,23 @@ class LaneMapFusion:
                 continue  # an edge within one fused lane, or between lanes seen in opposite senses: no vote
             src, dst = (b, a) if flip_a else (a, b)  # both seen reversed: the edge runs the other way
             self.active[src].successors[dst] = self.active[src].successors.get(dst, 0.0) + float(p)
+        self._count_views(graph_pose(graph), seen_now)
         self._retire(graph_pose(graph)[:3, 3], frame)
+
+    def _count_views(self, world_from_ground: np.ndarray, detected: set[int]) -> None:
+        """Each active lane this frame detected, or whose points lie mostly in its view region, had a chance."""
+        if self._view is None or not self.active:
+            return
+        import shapely
+
+        fused = list(self.active.values())
+        pts = np.concatenate([f.points for f in fused])
+        local = (pts - world_from_ground[:3, 3]) @ world_from_ground[:3, :3]  # world → cam-ground (x, y, z)
+        inside = shapely.contains_xy(self._view, local[:, 0], local[:, 2]).astype(np.float64)
+        starts = np.cumsum([0] + [len(f.points) for f in fused[:-1]])
+        share = np.add.reduceat(inside, starts) / np.array([len(f.points) for f in fused])
+        for f, sh in zip(fused, share):
+            f.in_view += f.id in detected or sh > 0.5
 
     def _new(self, pts: np.ndarray, w: np.ndarray, frame: int) -> _Fused:
         fused = _Fused(self._next_id, pts.copy(), w.copy(), support=1, last_frame=frame,
@@ -278,6 +308,8 @@ class LaneMapFusion:
     def _finish_one(self, f: _Fused) -> None:
         if f.support < self.settings.min_support or len(f.points) < 2:
             return  # seen too briefly: a false detection more likely than a lane
+        if self._view is not None and f.support < self.settings.min_detection_rate * f.in_view:
+            return  # in view often, found rarely: a flicker
         points = resample_polyline(f.points, self.settings.spacing_m)
         if f.direction_vote < 0:
             points = points[::-1].copy()
@@ -372,9 +404,11 @@ class LaneMapFusion:
         return out
 
 
-def fuse_drive(graphs: Iterable[LaneGraph], settings: FusionSettings = FusionSettings()) -> list[WorldLane]:
-    """Every posed graph of a drive, in time order, fused into one map (lanes kept in memory)."""
-    fusion = LaneMapFusion(settings)
+def fuse_drive(graphs: Iterable[LaneGraph], settings: FusionSettings = FusionSettings(),
+               view_polygon: np.ndarray | None = None) -> list[WorldLane]:
+    """Every posed graph of a drive, in time order, fused into one map (lanes kept in memory);
+    ``view_polygon`` as :class:`LaneMapFusion`'s."""
+    fusion = LaneMapFusion(settings, view_polygon=view_polygon)
     for graph in graphs:
         fusion.add(graph)
     fusion.finish()

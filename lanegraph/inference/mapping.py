@@ -81,6 +81,8 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
     sequence's own true map; read before anything runs.
     """
     from lanegraph.atomic_files import atomic_write_text, check_can_create, move_into_place, staging_folder
+    from lanegraph.geometry.bev_grid import TARGET_GRID
+    from lanegraph.graph.clipping import view_region
     from lanegraph.graph.seen_area import seen_area
     from lanegraph.graph.lanelet2_export import write_lanelet2_osm
     from lanegraph.graph.map_files import read_map_geojson, write_map_geojson
@@ -120,7 +122,8 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
     with staging_folder(out, "map") as staging:
         retired = staging / "lanes.jsonl"  # lanes the drive has left behind, written as they retire
         with open(retired, "w", encoding="utf-8") as sink:
-            fusion = LaneMapFusion(settings, sink=lambda lane: sink.write(json.dumps(_lane_record(lane)) + "\n"))
+            fusion = LaneMapFusion(settings, sink=lambda lane: sink.write(json.dumps(_lane_record(lane)) + "\n"),
+                                   view_polygon=view_region(camera_used, TARGET_GRID).polygon())
             poses_seen, frames, detections = [], 0, 0
             for graph in graphs_of_drive:
                 t1 = time.perf_counter()

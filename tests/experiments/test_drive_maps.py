@@ -18,3 +18,22 @@ def test_bench_map_scores_fused_and_union_maps_of_a_split(tiny_resample_checkpoi
     assert "| fused |" in text and "| union |" in text and "GEO-F 1 m" in text
     with pytest.raises(InputError, match="--every"):
         bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=0, progress=False)
+
+
+def test_a_rerun_with_a_cache_fuses_the_kept_graphs_without_predicting(tiny_resample_checkpoint, tmp_path, monkeypatch):
+    import lanegraph.inference.mapping as mapping
+    from lanegraph.graph.lane_map import FusionSettings
+
+    first = bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=20, progress=False, cache=tmp_path)
+
+    def no_prediction(*args, **kwargs):
+        raise AssertionError("predicted again although the cache holds the drive's graphs")
+
+    monkeypatch.setattr(mapping, "drive_graphs", no_prediction)
+    again = bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=20, progress=False, cache=tmp_path)
+    assert again["per_sequence"] == first["per_sequence"] and again["predict_s"] == pytest.approx(first["predict_s"], abs=1e-3)
+    other = bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=20, progress=False, cache=tmp_path,
+                             settings=FusionSettings(min_support=1))
+    assert other["settings"]["min_support"] == 1  # other fusion settings on the same graphs
+    with pytest.raises(InputError, match="made by"):  # graphs of another frame rate are not mixed in
+        bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=10, progress=False, cache=tmp_path)

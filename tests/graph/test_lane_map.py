@@ -58,6 +58,22 @@ def test_direction_is_settled_by_the_vote_and_brief_lanes_go():
     assert lanes[0].points[-1, 0] > lanes[0].points[0, 0]  # four frames against one: along +x
 
 
+def test_a_lane_in_view_of_many_frames_but_found_by_few_is_a_flicker():
+    """Support alone keeps a lane 3 frames found; the detection rate (found / in view) tells it from a lane."""
+    view = np.array([[-20.0, 1.0], [20.0, 1.0], [20.0, 50.0], [-20.0, 50.0]])  # the frames' BEV view (x, z)
+    frames = []
+    for k, x in enumerate(range(0, 60, 4)):  # 15 frames; a 6 m lane across the road at world x = 50
+        lanes = [_straight(2, 40)]
+        if k in (3, 4, 5):  # found by 3 of the frames that had it in view (frames 3 .. 12)
+            lanes.append([[-3.0, 50.0 - x], [0.0, 50.0 - x], [3.0, 50.0 - x]])
+        frames.append(_frame(float(x), lanes))
+    by_support = fuse_drive(frames, FusionSettings(min_detection_rate=0.0), view)
+    by_rate = fuse_drive(frames, FusionSettings(min_detection_rate=0.5), view)
+    assert len(by_support) == 2 and len(by_rate) == 1  # the road's lane stays: found by every frame
+    assert np.abs(by_rate[0].points[:, 1]).max() < 1e-6
+    assert len(fuse_drive(frames, FusionSettings(min_detection_rate=0.5))) == 2  # no view given: no rate
+
+
 def test_edges_are_kept_where_the_lanes_meet():
     # A lane ending at 20 m ahead and a turn starting there, seen from three frames.
     turn = [[0, 20], [0, 30], [10, 32]]
