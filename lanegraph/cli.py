@@ -426,11 +426,14 @@ def _bench_map(args: argparse.Namespace) -> dict:
         check_can_create(args.markdown)  # before the drives are mapped, not after
     from lanegraph.graph.lane_map import FusionSettings
 
-    result = bench_drive_maps(args.checkpoint, args.split, args.limit, args.every, args.method, progress=not args.json,
-                              cache=args.cache, settings=FusionSettings(min_support=args.min_support))
+    result = bench_drive_maps(args.checkpoint, args.split, args.limit, args.every, args.method, past=args.past,
+                              future=args.future, progress=not args.json, cache=args.cache,
+                              settings=FusionSettings(min_support=args.min_support))
     if args.markdown:
         command = (f"lanegraph bench map --checkpoint {args.checkpoint} --split {args.split} --every {args.every} "
                    f"--method {args.method}" + (f" --limit {args.limit}" if args.limit else "")
+                   + (f" --past {args.past}" if args.past is not None else "")
+                   + (f" --future {args.future}" if args.future is not None else "")
                    + (f" --min-support {args.min_support}" if args.min_support != 3 else "")
                    + f" --markdown {args.markdown}")
         atomic_write_text(args.markdown, drive_maps_markdown(result, command))
@@ -734,6 +737,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--limit", type=COUNT, help="only the first N sequences")
     b.add_argument("--every", type=COUNT, default=5, help="predict every N-th frame (default: %(default)s)")
     b.add_argument("--method", choices=["model", "postmerge"], default="model")
+    b.add_argument("--past", type=NON_NEGATIVE, help="frames before the reference (default: the checkpoint's)")
+    b.add_argument("--future", type=NON_NEGATIVE, help="frames after the reference (default: the checkpoint's)")
     b.add_argument("--min-support", type=COUNT, default=3,
                    help="frames that must see a lane for the fused map to keep it (default: %(default)s)")
     b.add_argument("--cache", metavar="DIR", help="keep each drive's predicted graphs here; a rerun with the same "

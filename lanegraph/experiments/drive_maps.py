@@ -2,8 +2,10 @@
 per-frame graphs, both scored against the true map within the area the camera saw — and what fusing costs
 beside predicting.
 
-For each sequence the model predicts every ``every``-th frame (the loop ``lanegraph map`` runs); the same
-graphs are fused (:func:`~lanegraph.graph.lane_map.fuse_drive`) and simply united
+For each sequence the model predicts every ``every``-th frame (the loop ``lanegraph map`` runs); how
+steady those graphs are from one predicted frame to the next is measured
+(:func:`~lanegraph.metrics.stability.sequence_stability`, pooled over the split); the same graphs are fused
+(:func:`~lanegraph.graph.lane_map.fuse_drive`) and simply united
 (:func:`~lanegraph.graph.lane_map.union_of_frames`), both cut to the seen area and scored
 (:func:`~lanegraph.metrics.drive_map.score_drive_map`). Prediction and fusion are timed in the same run,
 so ``fusion_over_predict`` is the share mapping adds to predicting the drive.
@@ -45,6 +47,7 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
     from lanegraph.graph.world_frame import graph_pose
     from lanegraph.inference.mapping import clip_lanes, drive_graphs, true_map
     from lanegraph.metrics.drive_map import score_drive_map
+    from lanegraph.metrics.stability import StabilityCounters, sequence_stability
     from lanegraph.models.checkpoint import load_model
 
     if every < 1:
@@ -59,6 +62,7 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
     spacing = d.eval_spacing_s if spacing_s is None else spacing_s
     per, predict_s, fuse_s = {}, 0.0, 0.0
     settings = FusionSettings() if settings is None else settings
+    stability = StabilityCounters()  # how steady the per-frame graphs are, consecutive predicted frames
     made_by = {"checkpoint": str(checkpoint), "method": method, "every": every,
                "window": {"past": past, "future": future, "spacing_s": spacing}}
     for seq in tqdm(seqs, desc="bench map", disable=not progress):
@@ -74,14 +78,16 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
         predict_s += seconds
         area = seen_area(seq.camera, [graph_pose(g) for g in graphs])
         truth = true_map(seq, area)
+        steadiness = sequence_stability(graphs, seq.camera)
+        stability.add(steadiness)
         per[seq.name] = {"fused": score_drive_map(clip_lanes(fused, area), truth),
                          "union": score_drive_map(clip_lanes(union_of_frames(graphs), area), truth),
-                         "frames": len(graphs)}
+                         "frames": len(graphs), "stability": steadiness.summary()}
     means = {kind: {label: float(np.mean([get(p[kind]) for p in per.values()])) for label, get in SCORES}
              for kind in ("fused", "union")}
     return {"checkpoint": checkpoint, "split": split, "sequences": len(per), "every": every, "method": method,
             "window": {"past": past, "future": future, "spacing_s": spacing}, "settings": settings.__dict__,
-            "mean_over_sequences": means,
+            "mean_over_sequences": means, "stability": stability.summary(),
             "predict_s": round(predict_s, 2), "fusion_s": round(fuse_s, 3),
             "fusion_over_predict": fuse_s / predict_s if predict_s else 0.0, "per_sequence": per}
 
@@ -114,10 +120,16 @@ def _keep_graphs(cache, name: str, made_by: dict, graphs, seconds: float) -> Non
 
 def drive_maps_markdown(result: dict, command: str) -> str:
     """The means over sequences as a Markdown table, with the command that measured them."""
+    st = result["stability"]
     head = "| map | " + " | ".join(label for label, _ in SCORES) + " |\n|---|" + "---|" * len(SCORES) + "\n"
     rows = "".join(f"| {kind} | " + " | ".join(f"{100 * result['mean_over_sequences'][kind][label]:.1f}"
                                                for label, _ in SCORES) + " |\n" for kind in ("fused", "union"))
-    return (f"Drive-level maps of `{result['checkpoint']}` on synthetic:{result['split']} ({result['sequences']} "
-            f"sequences, every {result['every']}th frame), means over sequences, %:\n\n{head}{rows}\n"
+    w = result["window"]
+    return (f"Drive-level maps of `{result['checkpoint']}` ({result['method']}, {w['past']} past and {w['future']} "
+            f"future frames) on synthetic:{result['split']} ({result['sequences']} sequences, every "
+            f"{result['every']}th frame), means over sequences, %:\n\n{head}{rows}\n"
             f"Fusing cost {100 * result['fusion_over_predict']:.1f} % of the prediction time "
-            f"({result['fusion_s']} s against {result['predict_s']} s). Command: `{command}`\n")
+            f"({result['fusion_s']} s against {result['predict_s']} s). Per-frame graphs from one predicted frame "
+            f"to the next (stability, pooled over the split): Chamfer {st['chamfer_m']:.2f} m, flicker "
+            f"{100 * st['flicker']:.1f} %, edge flips {100 * st['edge_flips']:.1f} % ({st['frame_pairs']} frame pairs). "
+            f"Command: `{command}`\n")

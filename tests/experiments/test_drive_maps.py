@@ -14,8 +14,9 @@ def test_bench_map_scores_fused_and_union_maps_of_a_split(tiny_resample_checkpoi
     for kind in ("fused", "union"):
         assert all(0.0 <= v <= 1.0 for v in result["mean_over_sequences"][kind].values())
     assert result["predict_s"] > 0 and 0 <= result["fusion_over_predict"] < 1
+    assert result["stability"]["frame_pairs"] == per["frames"] - 1 == per["stability"]["frame_pairs"]
     text = drive_maps_markdown(result, "lanegraph bench map ...")
-    assert "| fused |" in text and "| union |" in text and "GEO-F 1 m" in text
+    assert "| fused |" in text and "| union |" in text and "GEO-F 1 m" in text and "flicker" in text
     with pytest.raises(InputError, match="--every"):
         bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=0, progress=False)
 
