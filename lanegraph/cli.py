@@ -435,7 +435,7 @@ def _bench_map(args: argparse.Namespace) -> dict:
                    + (f" --past {args.past}" if args.past is not None else "")
                    + (f" --future {args.future}" if args.future is not None else "")
                    + (f" --min-support {args.min_support}" if args.min_support != 3 else "")
-                   + f" --markdown {args.markdown}")
+                   + f" --markdown {Path(args.markdown).name}")  # the name only: a document must not hold a machine's path
         atomic_write_text(args.markdown, drive_maps_markdown(result, command))
     if not args.json:  # the table, not every sequence's scores
         return {k: v for k, v in result.items() if k != "per_sequence"}

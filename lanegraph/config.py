@@ -71,6 +71,7 @@ class DataConfig:
     eval_spacing_s: float = 2.0  # evaluation: fixed spacing
     scenes_at_once: int = 8  # training order: samples of this many scenes shuffled together
     samples_per_scene: int | None = None  # training order: at most this many samples of a scene per epoch (None: all)
+    prefetch: bool = True  # training: make the next batch in a background thread while the step runs (same batches)
 
 
 @dataclass

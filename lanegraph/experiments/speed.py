@@ -236,7 +236,8 @@ def _onnxruntime_ms(checkpoint, frames: tuple[int, ...], repeats: int) -> dict[s
 def bench_train(config: str | None = None, overrides: tuple[str, ...] = (), steps: int = 10, warmup_steps: int = 2,
                 schedule_samples: int = 12_000) -> dict:
     """Training throughput of a config: samples per hour over ``steps`` steps after ``warmup_steps``, split
-    into the time spent making the batches (reading or rendering frames, labels) and in the training step
+    into the time spent waiting for the batches (reading or rendering frames, labels; with ``data.prefetch``
+    what the background thread did not finish during the last step) and in the training step
     (forward, backward, update); and the distinct training scenes the first ``schedule_samples`` samples of
     its order visit (how varied a schedule of that length is — read off the order, nothing rendered).
 
@@ -252,14 +253,16 @@ def bench_train(config: str | None = None, overrides: tuple[str, ...] = (), step
     with tempfile.TemporaryDirectory(prefix="lanegraph-bench-train-") as tmp:
         trainer = Trainer(cfg, out_dir=tmp)
         data_s = step_s = 0.0
+        batches = trainer.batches(0, warmup_steps + steps)
         for step in range(warmup_steps + steps):
             t0 = time.perf_counter()
-            batch = trainer._batch(step)
+            batch = next(batches)  # with data.prefetch, only the wait for a batch made during the last step
             t1 = time.perf_counter()
             trainer.train_step(batch)
             t2 = time.perf_counter()
             if step >= warmup_steps:
                 data_s, step_s = data_s + t1 - t0, step_s + t2 - t1
+        batches.close()
         samples = steps * cfg.optim.batch_size
         scenes = _scenes_visited(trainer, schedule_samples)
     total = data_s + step_s

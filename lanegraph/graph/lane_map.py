@@ -21,6 +21,10 @@ When the drive ends (:meth:`LaneMapFusion.finish`) each lane's direction is sett
 frames that saw it, lanes seen by fewer than ``min_support`` frames are dropped (short-lived false
 detections), and an edge is kept where at least ``min_edge_votes`` frames voted for it and the two
 lanes meet (the end of one within ``join_m`` of the start of the other).
+
+Given the frames' view region, each fused lane also counts the frames that had it in view; with
+``min_detection_rate`` > 0 a lane found by fewer than that share of them is dropped too. It is off by
+default: on validation drives it moved the map's scores by about a point (precision up, recall down).
 """
 
 from __future__ import annotations

@@ -155,7 +155,10 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
         summary["seconds"] = {"total": round(time.perf_counter() - t0, 2), "fusion": round(fuse_s, 3)}
         atomic_write_text(staging / MAP_SUMMARY, json.dumps(summary, indent=1) + "\n")
         move_into_place(staging, out, OUTPUTS)
-    if progress:
+    if not summary["lanes"]:  # an answer, not an error: but one the user must not miss
+        print(f"lanegraph map: {name}: no lane was found in {frames} frames ({detections} detections): the map in "
+              f"{out} is empty", file=sys.stderr)
+    elif progress:
         print(f"lanegraph map: {name}: {summary['lanes']} lanes, {summary['edges']} edges from {frames} frames "
               f"in {out}", file=sys.stderr)
     return summary

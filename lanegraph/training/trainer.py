@@ -23,6 +23,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Iterator
 
 import torch
 
@@ -200,6 +201,29 @@ class Trainer:
             items.append(self.train_set[self._order(epoch)[pos]])
         return collate_samples(items)
 
+    def batches(self, start: int, end: int) -> Iterator[Batch]:
+        """The batches of steps ``start`` … ``end`` − 1 in order. With ``data.prefetch`` the next one is made
+        in a background thread while the caller trains on the current one: rendering and label fitting are
+        mostly OpenCV and NumPy, which let go of the interpreter, so they overlap the step. The batches are
+        the same either way — each sample depends only on (seed, epoch, index), and only that thread makes them."""
+        if not self.cfg.data.prefetch:
+            for step in range(start, end):
+                yield self._batch(step)
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="lanegraph-batch") as pool:
+            upcoming = pool.submit(self._batch, start) if start < end else None
+            for step in range(start, end):
+                batch = upcoming.result()
+                upcoming = pool.submit(self._batch, step + 1) if step + 1 < end else None
+                try:
+                    yield batch
+                except GeneratorExit:  # the caller stopped early: let the batch in the making finish, drop it
+                    if upcoming is not None:
+                        upcoming.cancel()
+                    raise
+
     # ---------------------------------------------------------------- steps
     def learning_rate(self, step: int) -> float:
         """The base learning rate at ``step`` (0-based): linear warm-up, then constant or cosine decay."""
@@ -343,9 +367,10 @@ class Trainer:
         bar = tqdm(total=cfg.optim.steps, initial=self.step, disable=not (progress and main), file=sys.stderr, desc="train")
         t0 = time.time()
         end = cfg.optim.steps if stop_after is None else min(cfg.optim.steps, self.step + stop_after)
+        batches = self.batches(self.step, end)
         try:
-            while self.step < end:
-                stats = self.train_step(self._batch(self.step))
+            for batch in batches:
+                stats = self.train_step(batch)
                 self.step += 1
                 bar.update(1)
                 bar.set_postfix(self.progress_postfix(stats["loss"]))
@@ -366,6 +391,7 @@ class Trainer:
                 if self.step % cfg.checkpoint_every == 0 or self.step in (cfg.optim.steps, end):
                     self.save("last")
         finally:
+            batches.close()
             bar.close()
             if log is not None:
                 log.close()

@@ -49,3 +49,14 @@ def test_a_bad_map_file_is_one_line_naming_the_feature_and_field(tmp_path, chang
     (tmp_path / "bad.geojson").write_text(json.dumps(collection).replace("NaN", "null"))
     with pytest.raises(InputError, match=r"bad.geojson: " + message if not message.startswith("lane ids") else message):
         read_map_geojson(tmp_path / "bad.geojson")
+
+
+def test_another_reader_opens_the_map_shapely_gives_the_same_lanes(tmp_path):
+    from shapely.geometry import shape
+
+    collection = json.loads(write_map_geojson(tmp_path / "m.geojson", _lanes(), "d").read_text())
+    for feature, lane in zip(collection["features"], _lanes()):
+        line = shape(feature["geometry"])
+        assert line.geom_type == "LineString" and line.has_z
+        assert line.length == pytest.approx(float(np.linalg.norm(np.diff(lane.points[:, :2], axis=0), axis=1).sum()))
+        assert feature["properties"]["successors"] == lane.successors

@@ -94,3 +94,28 @@ def test_map_of_a_video_with_poses(drive, tiny_resample_checkpoint, tmp_path):
                           "--out", str(tmp_path / "m2"), "--quiet"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 2 and "no pose near t =" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "m2").exists() or not any((tmp_path / "m2").iterdir())
+
+
+def test_a_drive_where_no_lane_is_found_gives_an_empty_map_and_says_so(tiny_checkpoint, tiny_dataset, tmp_path,
+                                                                        monkeypatch, capsys):
+    """No lane in any frame is an answer, not a crash: an empty map in every format, scored, with one line."""
+    import numpy as np
+
+    import lanegraph.inference.mapping as mapping
+    from lanegraph.graph.lane_graph import LaneGraph
+    from lanegraph.graph.map_files import read_map_geojson
+
+    real = mapping.drive_graphs
+
+    def no_lanes(*args, **kwargs):
+        for g in real(*args, **kwargs):
+            yield LaneGraph(np.zeros((0, 3, 2)), sample_id=g.sample_id, extras=g.extras)
+
+    monkeypatch.setattr(mapping, "drive_graphs", no_lanes)
+    out = tmp_path / "empty"
+    summary = run_mapping(tiny_checkpoint, tiny_dataset, out, split="val", every=3)
+    assert summary["lanes"] == 0 and summary["detections"] == 0 and summary["frames"] > 0
+    assert summary["scores"]["GEO"]["1m"]["recall"] == 0.0 and summary["scores"]["APLS"]["APLS"] == 0.0
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)
+    assert read_map_geojson(out / "map.geojson") == []
+    assert "no lane was found" in capsys.readouterr().err

@@ -369,3 +369,32 @@ def test_a_checkpoint_saved_before_validation_by_an_earlier_release_resumes_with
     resumed = Trainer(_cfg(data, steps=4, checkpoint_every=1), run)
     assert resumed.resume() and resumed.best is None
     assert resumed.progress_postfix(1.25) == {"loss": "1.250"}
+
+
+def test_prefetching_the_next_batch_trains_on_the_same_batches(data, tmp_path):
+    """data.prefetch makes batches in a background thread: the run is the one made without it."""
+    runs = {}
+    for prefetch in (False, True):
+        trainer = Trainer(load_config(None, _overrides(data, steps=4) + [f"data.prefetch={str(prefetch).lower()}"]),
+                          tmp_path / str(prefetch))
+        trainer.run(progress=False)
+        runs[prefetch] = trainer
+    assert _losses(tmp_path / "True") == pytest.approx(_losses(tmp_path / "False"), rel=1e-5, abs=1e-6)
+    for (k, a), (_, b) in zip(runs[True].model.state_dict().items(), runs[False].model.state_dict().items()):
+        torch.testing.assert_close(a, b, msg=k, rtol=1e-5, atol=1e-6)
+    ids = [b.sample_id for b in runs[True].batches(0, 4)]
+    assert ids == [runs[True]._batch(step).sample_id for step in range(4)]
+
+
+def test_a_failing_batch_surfaces_in_the_training_loop_with_its_own_error(data, tmp_path, monkeypatch):
+    trainer = Trainer(_cfg(data, steps=4), tmp_path / "run")
+
+    def broken(step):
+        if step == 2:
+            raise InputError("frame 7: unreadable")
+        return Trainer._batch(trainer, step)
+
+    monkeypatch.setattr(trainer, "_batch", broken)
+    with pytest.raises(InputError, match="frame 7: unreadable"):
+        trainer.run(progress=False)
+    assert trainer.step == 2
