@@ -33,6 +33,9 @@ from lanegraph import __version__
 from lanegraph.atomic_files import check_can_create  # standard library only: --help stays fast
 from lanegraph.errors import InputError
 
+# What --method postmerge does with the frame window (lanegraph.inference.predict.frame_window).
+POSTMERGE_HELP = ("postmerge predicts each frame alone and merges the graphs; on a one-frame checkpoint it merges 1 past "
+                  "and 1 future frame (PostMerge(3)) unless --past/--future say otherwise")
 MAX_IMAGE_SIDE = 8192  # pixels: a larger --width/--height is a typo (a frame alone would be gigabytes)
 
 
@@ -592,7 +595,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--limit", type=COUNT, help="only the first N sequences")
     ev.add_argument("--predictions", metavar="JSONL", help="also write the predictions")
     ev.add_argument("--method", choices=["model", "postmerge"], default="model",
-                    help="model: all frames into the model; postmerge: each frame alone, graphs merged (default: %(default)s)")
+                    help="model: all frames into the model (the default); " + POSTMERGE_HELP)
     from lanegraph.graph.postmerge_settings import PostMergeThresholds  # torch-free: --help stays fast
 
     pm = PostMergeThresholds()
@@ -621,7 +624,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--past", type=NON_NEGATIVE, help="frames before the reference (default: the checkpoint's)")
     pr.add_argument("--future", type=NON_NEGATIVE, help="frames after the reference (default: the checkpoint's)")
     pr.add_argument("--spacing", type=POSITIVE, help="seconds between frames (default: the checkpoint's)")
-    pr.add_argument("--method", choices=["model", "postmerge"], default="model")
+    pr.add_argument("--method", choices=["model", "postmerge"], default="model", help=POSTMERGE_HELP)
     pr.add_argument("--every", type=COUNT, help="predict every N-th frame (default: the keyframes, else every frame)")
     pr.add_argument("--all-queries", action="store_true",
                     help="write every query and every scored pair with its probability, not only the decided graph")
@@ -652,7 +655,7 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--past", type=NON_NEGATIVE, help="frames before the reference (default: the checkpoint's)")
     mp.add_argument("--future", type=NON_NEGATIVE, help="frames after the reference (default: the checkpoint's)")
     mp.add_argument("--spacing", type=POSITIVE, help="seconds between frames (default: the checkpoint's)")
-    mp.add_argument("--method", choices=["model", "postmerge"], default="model")
+    mp.add_argument("--method", choices=["model", "postmerge"], default="model", help=POSTMERGE_HELP)
     mp.add_argument("--min-support", type=COUNT, default=3,
                     help="frames that must see a lane for it to stay in the map (default: %(default)s)")
     mp.add_argument("--truth-map", metavar="GEOJSON",
@@ -736,7 +739,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--split", default="test", help="synthetic benchmark split (default: %(default)s)")
     b.add_argument("--limit", type=COUNT, help="only the first N sequences")
     b.add_argument("--every", type=COUNT, default=5, help="predict every N-th frame (default: %(default)s)")
-    b.add_argument("--method", choices=["model", "postmerge"], default="model")
+    b.add_argument("--method", choices=["model", "postmerge"], default="model", help=POSTMERGE_HELP)
     b.add_argument("--past", type=NON_NEGATIVE, help="frames before the reference (default: the checkpoint's)")
     b.add_argument("--future", type=NON_NEGATIVE, help="frames after the reference (default: the checkpoint's)")
     b.add_argument("--min-support", type=COUNT, default=3,

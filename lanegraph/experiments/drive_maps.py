@@ -46,6 +46,7 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
     from lanegraph.graph.seen_area import seen_area
     from lanegraph.graph.world_frame import graph_pose
     from lanegraph.inference.mapping import clip_lanes, drive_graphs, true_map
+    from lanegraph.inference.predict import frame_window
     from lanegraph.metrics.drive_map import score_drive_map
     from lanegraph.metrics.stability import StabilityCounters, sequence_stability
     from lanegraph.models.checkpoint import load_model
@@ -57,8 +58,7 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
         raise InputError(f"synthetic:{split}: no sequence (--limit {limit})")
     model, config, _ = load_model(checkpoint)
     d = config.data
-    past = d.past if past is None else past
-    future = d.future if future is None else future
+    past, future = frame_window(d.past, d.future, past, future, method)
     spacing = d.eval_spacing_s if spacing_s is None else spacing_s
     per, predict_s, fuse_s = {}, 0.0, 0.0
     settings = FusionSettings() if settings is None else settings

@@ -11,7 +11,7 @@ from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, cached_seque
 from lanegraph.errors import InputError
 from lanegraph.graph.files import write_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.inference.predict import PostMergeThresholds, no_samples_error, predict_dataset
+from lanegraph.inference.predict import PostMergeThresholds, frame_window, no_samples_error, predict_dataset
 from lanegraph.metrics.score import score_graphs
 from lanegraph.models.checkpoint import load_model
 
@@ -36,7 +36,7 @@ def evaluate_checkpoint(checkpoint: str | Path, data: str, split: str = "val", p
         check_can_create(predictions_out)
     model, config, _ = load_model(checkpoint)
     d = config.data
-    past, future = d.past if past is None else past, d.future if future is None else future
+    past, future = frame_window(d.past, d.future, past, future, method)
     spacing_s = d.eval_spacing_s if spacing_s is None else spacing_s
     seqs = cached_sequences(open_sequences(data, split, limit))  # each frame read or rendered once
     if not len(LaneGraphDataset(seqs, FrameSampling(past, future, spacing_s=spacing_s))):

@@ -87,7 +87,7 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
     from lanegraph.graph.lanelet2_export import write_lanelet2_osm
     from lanegraph.graph.map_files import read_map_geojson, write_map_geojson
     from lanegraph.graph.world_frame import graph_pose
-    from lanegraph.inference.predict import METHODS
+    from lanegraph.inference.predict import METHODS, frame_window
     from lanegraph.metrics.drive_map import score_drive_map
     from lanegraph.models.checkpoint import load_model
     from lanegraph.viz.map_picture import map_picture
@@ -103,8 +103,7 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
     given_truth = read_map_geojson(truth_map) if truth_map is not None else None
     model, config, _ = load_model(checkpoint)
     d = config.data
-    past = d.past if past is None else past
-    future = d.future if future is None else future
+    past, future = frame_window(d.past, d.future, past, future, method)
     spacing = d.eval_spacing_s if spacing_s is None else spacing_s
     if video is not None:
         name, camera_used, graphs_of_drive, seq = _video_drive(model, checkpoint, video, poses, camera, fps, time_offset_s,

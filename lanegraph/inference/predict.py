@@ -32,6 +32,19 @@ from lanegraph.graph.postmerge_settings import PostMergeThresholds
 from lanegraph.models.decoding import outputs_to_lane_graphs
 
 METHODS = ("model", "postmerge")
+# PostMerge merges the graphs of a window; a single-frame checkpoint's own window (one frame) would merge
+# nothing, so without --past/--future it gets the paper's PostMerge(3) window: one frame before, one after.
+POSTMERGE_WINDOW = (1, 1)
+
+
+def frame_window(past_default: int, future_default: int, past: int | None, future: int | None,
+                 method: str = "model") -> tuple[int, int]:
+    """The frames (past, future) a prediction uses: those asked for, else the checkpoint's
+    (``past_default``, ``future_default``) — except that "postmerge" on a one-frame window, with
+    neither asked for, uses :data:`POSTMERGE_WINDOW`."""
+    if method == "postmerge" and past is None and future is None and past_default == future_default == 0:
+        return POSTMERGE_WINDOW
+    return (past_default if past is None else past), (future_default if future is None else future)
 # The decided graph's thresholds: the metrics' (lanegraph.metrics.stsu), so that scoring a decided file
 # counts the same lanes and edges as scoring the full dump (except self-pairs, which STSU's C-F counts).
 EXIST_THRESHOLD, EDGE_THRESHOLD = 0.3, 0.4
@@ -285,7 +298,7 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     model, config, _ = load_model(checkpoint)
     model.eval()
     d = config.data
-    sampling = FrameSampling(d.past if past is None else past, d.future if future is None else future,
+    sampling = FrameSampling(*frame_window(d.past, d.future, past, future, method),
                              spacing_s=d.eval_spacing_s if spacing_s is None else spacing_s)
     seqs = open_prediction_input(input_path, split)
     for seq in seqs:

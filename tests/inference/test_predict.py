@@ -221,3 +221,25 @@ def test_predict_refuses_an_unknown_format(tiny_checkpoint, tiny_dataset, tmp_pa
     with pytest.raises(InputError, match="--format"):
         run_prediction(tiny_checkpoint, tiny_dataset, tmp_path / "out", split="val", output_format="kml")
     assert not (tmp_path / "out").exists()
+
+
+def test_postmerge_of_a_one_frame_checkpoint_merges_the_papers_three_frame_window(tiny_dataset, tmp_path):
+    """PostMerge on a one-frame window would merge nothing: without --past/--future it takes 1 + 1 frames."""
+    from conftest import TINY_MODEL
+
+    from lanegraph.config import load_config
+    from lanegraph.inference.evaluate import evaluate_checkpoint
+    from lanegraph.inference.predict import POSTMERGE_WINDOW, frame_window
+    from lanegraph.training.trainer import Trainer
+
+    assert frame_window(0, 0, None, None, "postmerge") == POSTMERGE_WINDOW == (1, 1)
+    assert frame_window(0, 0, None, None, "model") == (0, 0)  # the model keeps its own window
+    assert frame_window(0, 0, 0, None, "postmerge") == (0, 0)  # asked for: kept
+    assert frame_window(2, 1, None, None, "postmerge") == (2, 1)  # a multi-frame checkpoint's window: kept
+    cfg = load_config(None, [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", "data.val_limit=1", *TINY_MODEL,
+                             "data.past=0", "data.future=0", "optim.steps=1", "val_every=100", "data.eval_spacing_s=1.0"])
+    Trainer(cfg, tmp_path / "one").run(progress=False)
+    merged = evaluate_checkpoint(tmp_path / "one" / "last.json", str(tiny_dataset), method="postmerge", progress=False)
+    alone = evaluate_checkpoint(tmp_path / "one" / "last.json", str(tiny_dataset), progress=False)
+    assert (merged["frames"]["past"], merged["frames"]["future"]) == (1, 1)
+    assert (alone["frames"]["past"], alone["frames"]["future"]) == (0, 0)
