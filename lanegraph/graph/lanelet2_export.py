@@ -5,6 +5,9 @@ lanegraph's map has centerlines; a lanelet has a left and a right bound. Each la
 lane width to either side (``type=virtual``: nothing is known of the paint). Lanelet2 derives
 succession from shared bound points, so lanes joined by an edge share the nodes where one ends and
 the next starts (all lanes meeting at one place — a split, a merge — share one pair of nodes).
+So Lanelet2 sees every lane ending at such a place followed by every lane starting there: where the map
+has A → C and B → C and B → D, a routing graph also has A → D (the AV2 replay's map in docs/results.md:
+14 edges, 16 Lanelet2 successor links). ``map.geojson`` keeps the edges exactly.
 
 Coordinates: every node has ``local_x`` / ``local_y`` / ``ele`` tags with the world frame's exact
 metres (Autoware's convention, which lanegraph's reader takes first), and ``lat`` / ``lon`` from a
