@@ -214,18 +214,21 @@ def _same_config(entry: dict, wanted: dict, source: Path, name: str, remedy: str
 
 
 def keep_progress(run: Path, saved: Path) -> None:
-    """Copy a training in progress into the record (``saved``), to resume exactly elsewhere: the last
-    checkpoint with its optimizer state, the log and the time spent, and the best checkpoint so far
-    without optimizer state (it is only evaluated). Replaces an earlier copy as a whole."""
-    from lanegraph.models.checkpoint import export_model_checkpoint
+    """Copy a training in progress into the record (``saved``), to resume elsewhere: the last checkpoint
+    with its optimizer state (the moments in bfloat16: :func:`compact_training_checkpoint`), the log and
+    the time spent, and the best checkpoint so far without optimizer state, in float16 (it is only
+    evaluated). Replaces an earlier copy as a whole. The record is committed, and every committed file
+    stays in every clone's history: these keep a resumable state at about 44 MB instead of 70 MB for Ours."""
+    from lanegraph.models.checkpoint import compact_training_checkpoint, export_model_checkpoint
 
     tmp = saved.with_name(saved.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
-    for f in ("last.json", "last.safetensors", "log.jsonl", "timing.json"):
+    compact_training_checkpoint(run / "last.json", tmp / "last.json")
+    for f in ("log.jsonl", "timing.json"):
         shutil.copy2(run / f, tmp / f)
     if (run / "best.json").exists():
-        export_model_checkpoint(run / "best.json", tmp / "best.json")
+        export_model_checkpoint(run / "best.json", tmp / "best.json", dtype="float16")
     shutil.rmtree(saved, ignore_errors=True)
     tmp.rename(saved)
 

@@ -184,6 +184,19 @@ def export_model_checkpoint(src: str | os.PathLike, dst: str | os.PathLike, meta
     return _write_model_checkpoint(dst, model, meta["config"], {**meta.get("metadata", {}), **extra})
 
 
+def compact_training_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+    """A training checkpoint with its optimizer moments (Adam's ``exp_avg``, ``exp_avg_sq``) in bfloat16 and
+    everything else as it is, written atomically to ``dst`` — what a record keeps of a training that must
+    go on elsewhere: a third smaller, and it resumes (the optimizer casts the moments back to its
+    parameters' float32). The resumed run then differs from an uninterrupted one by that rounding of the
+    moments (bfloat16 keeps float32's range and 8 bits of mantissa). The metadata says ``optimizer_dtype``."""
+    meta, tensors = read_checkpoint(src)
+    moments = ("/exp_avg", "/exp_avg_sq")
+    out = {k: (v.to(torch.bfloat16) if k.startswith("extra/opt/") and k.endswith(moments) and v.dtype == torch.float32
+               else v) for k, v in tensors.items()}
+    return _write_model_checkpoint(dst, out, meta["config"], {**meta.get("metadata", {}), "optimizer_dtype": "bfloat16"})
+
+
 def _to_half(t: torch.Tensor) -> torch.Tensor:
     """A float32 tensor in float16 where every value fits (finite and within its range); others as they are."""
     if t.dtype != torch.float32:

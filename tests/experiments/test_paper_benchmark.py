@@ -229,6 +229,7 @@ def test_a_claim_holds_only_if_it_holds_on_both_seeds_and_stetr_stands_in_both_p
 
 
 def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder(tiny_dataset, tmp_path):
+    import torch
     from safetensors import safe_open
 
     from lanegraph.config import load_config
@@ -248,12 +249,26 @@ def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder
                                                         "log.jsonl", "timing.json"]
     with safe_open(saved / "best.safetensors", "pt") as f:  # the best checkpoint is kept without optimizer state
         assert all(k.startswith("model/") for k in f.keys())
+        assert {f.get_tensor(k).dtype for k in f.keys() if f.get_tensor(k).is_floating_point()} == {torch.float16}
+    with safe_open(saved / "last.safetensors", "pt") as f:  # moments in bfloat16, the model as it was
+        dtypes = {k: f.get_tensor(k).dtype for k in f.keys()}
+    assert {d for k, d in dtypes.items() if k.endswith(("/exp_avg", "/exp_avg_sq"))} == {torch.bfloat16}
+    assert {d for k, d in dtypes.items() if k.startswith("model/") and d.is_floating_point} == {torch.float32}
     assert not restore_progress(saved, run)  # the run folder is as far: left alone
     fresh = tmp_path / "fresh-clone" / "ours"
     assert restore_progress(saved, fresh)
     again = Trainer(load_config(None, overrides), fresh)
     assert again.resume() and again.step == 2
     assert json.loads((fresh / "timing.json").read_text())["train_s"] == 12.5
+    assert {v.dtype for st in again.opt.state.values() for k, v in st.items() if k != "step"} == {torch.float32}
+    again.run(progress=False)
+    # The uninterrupted run (a Trainer of its own: building one seeds torch's generator): the moments'
+    # rounding changes the weights only a little.
+    straight = Trainer(load_config(None, overrides), tmp_path / "straight")
+    straight.run(progress=False)
+    for (k, a), (_, b) in zip(straight.model.state_dict().items(), again.model.state_dict().items()):
+        if a.is_floating_point():
+            torch.testing.assert_close(b, a, msg=k, rtol=1e-2, atol=1e-3)
     assert not restore_progress(tmp_path / "nothing-kept", tmp_path / "other")
 
 
