@@ -11,8 +11,8 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
    ``configs/paper-ours.yaml`` and ``configs/paper-stetr.yaml``, 12,000 samples from 600 training scenes,
    validated on all 50 val sequences — and the four rows of Ours' training ablation on a smaller budget
    (:data:`ABLATION_ROWS`). The checkpoint with the best validation M-F goes into the record (weights
-   only, half precision) with the training log and time; a record or run folder trained with another
-   config is refused, not mixed in;
+   only, half precision; the ablation rows' stay in their run folder, see ``Run.weights_kept``) with the
+   training log and time; a record or run folder trained with another config is refused, not mixed in;
 2. evaluate on ``synthetic:test`` (all 50 sequences) at 2 s spacing: STSU(1), PostMerge(3) on STSU's
    single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint
    ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and Ours(3) are two of its
@@ -66,6 +66,9 @@ class Run:
     suffix: str = ""
     timed: bool = False  # speed measured on this run's checkpoint
     group: str = "main"  # main (the full budget) or ablation (a smaller one, the same for all four)
+    # The evaluated checkpoint goes into the record. The ablation rows keep only their log and evaluations:
+    # every committed weight file stays in every clone, and those rows are measured once, not reused.
+    weights_kept: bool = True
 
 
 # The ablation's training budget (6,000 samples) and its rows: Ours' three training changes added one at a
@@ -86,10 +89,10 @@ RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True),
         Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
         Run("ours-seed1", "ours", ("seed=1",), {"Ours(grid)": (2, 2, "grid")}, suffix=" seed 1"),
         *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "grid")},
-              suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)),
+              suffix=f" [{label}]", group="ablation", weights_kept=False) for k, (label, flags) in enumerate(ABLATION_ROWS)),
         # What the training speed-ups cost in accuracy: the last ablation row without them.
         Run("ours-without-speedups", "ours", ABLATION_SCHEDULE + SPEEDUPS_OFF, {"Ours(grid)": (1, 1, "grid")},
-            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check"))
+            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check", weights_kept=False))
 SEED_SUFFIXES = ("", " seed 1")  # the main rows' two training seeds, as evaluation labels carry them
 # The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
 ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "grid"),
@@ -151,10 +154,10 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     wanted = config_to_dict(cfg)
     trained_path = record / "training.json"
     trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
+    run_dir, saved = out / name, record / IN_PROGRESS / name
     if name in trained:
         _same_config(trained[name], wanted, trained_path, name, "move the record aside or give --record an empty folder")
-        return trained[name] | {"checkpoint": str(record / trained[name]["checkpoint"])}
-    run_dir, saved = out / name, record / IN_PROGRESS / name
+        return _recorded(trained[name], record, run_dir)
     done = run_dir / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
         result = json.loads(done.read_text())
@@ -180,16 +183,32 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
                   "train_s": round(wall, 1), "cpu_s": round(cpu, 1), "steps": cfg.optim.steps, "config": wanted}
         atomic_write_text(done, json.dumps(result) + "\n")
     record.mkdir(parents=True, exist_ok=True)
-    export_model_checkpoint(result["checkpoint"], record / f"{name}.json", dtype="float16")
+    # Evaluated in half precision either way; a run whose weights are not kept is evaluated from its run folder.
+    evaluated = record / f"{name}.json" if run.weights_kept else run_dir / EVALUATED
+    export_model_checkpoint(result["checkpoint"], evaluated, dtype="float16")
+    meta = json.loads(evaluated.read_text(encoding="utf-8")).get("metadata", {})
     atomic_write_text(record / f"{name}-log.jsonl", (run_dir / "log.jsonl").read_text(encoding="utf-8"))
     # The run's entry is written last: a record holds a run only once its files are all there.
-    trained[name] = {"checkpoint": f"{name}.json", "train_s": result["train_s"], "cpu_s": result.get("cpu_s"),
-                     "steps": result["steps"], "config": wanted}
+    trained[name] = {"checkpoint": f"{name}.json" if run.weights_kept else None, "train_s": result["train_s"],
+                     "cpu_s": result.get("cpu_s"), "steps": result["steps"], "evaluated_step": meta.get("step"),
+                     "evaluated_val": meta.get("val"), "config": wanted}
     atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
     shutil.rmtree(saved, ignore_errors=True)
     if saved.parent.exists() and not any(saved.parent.iterdir()):
         saved.parent.rmdir()
-    return trained[name] | {"checkpoint": str(record / f"{name}.json")}
+    return _recorded(trained[name], record, run_dir)
+
+
+# A run's evaluated checkpoint in its run folder, where the record does not keep its weights (Run.weights_kept).
+EVALUATED = "evaluated.json"
+
+
+def _recorded(entry: dict, record: Path, run_dir: Path) -> dict:
+    """A recorded run's entry with ``checkpoint`` as a path to evaluate: the record's file, or for a run whose
+    weights the record does not keep, its run folder's half-precision copy (None once that folder is gone)."""
+    if entry["checkpoint"] is not None:
+        return entry | {"checkpoint": str(record / entry["checkpoint"])}
+    return entry | {"checkpoint": str(run_dir / EVALUATED) if (run_dir / EVALUATED).exists() else None}
 
 
 def _same_config(entry: dict, wanted: dict, source: Path, name: str, remedy: str) -> None:
@@ -351,6 +370,9 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             key = label + run.suffix
             if key in evals:
                 continue
+            if checkpoint is None:
+                raise InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
+                                 f"{out / run.name} is gone, so {key} cannot be evaluated: delete its entry to train it again")
             seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
             print(f"bench paper: evaluating {key}", file=sys.stderr)
             t0 = time.time()
@@ -371,8 +393,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
         evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
-              "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t["checkpoint"])
-                             for name, t in trained.items()},
+              "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds,
@@ -581,11 +602,15 @@ def _training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
     return dict(sorted(loss.items())), dict(sorted(val.items()))
 
 
-def _validation_summary(log: Path, checkpoint: str) -> dict:
+def _validation_summary(log: Path, entry: dict) -> dict:
     """A run's validation (from its log.jsonl) at its last step and the step of the checkpoint that is
-    evaluated (the best by validation M-F, the trainer's rule for every model)."""
+    evaluated (the best by validation M-F, the trainer's rule for every model), from its record entry
+    (``_recorded``; older entries: from the checkpoint's metadata)."""
     val = _training_log(log)[1]
-    meta = json.loads(Path(checkpoint).read_text(encoding="utf-8")).get("metadata", {})
+    if "evaluated_step" in entry:
+        meta = {"step": entry["evaluated_step"], "val": entry["evaluated_val"]}
+    else:
+        meta = json.loads(Path(entry["checkpoint"]).read_text(encoding="utf-8")).get("metadata", {})
     last = {"step": list(val)[-1], **list(val.values())[-1]} if val else None
     values = [v["M-F"] for v in val.values()]
     change = values[-1] - values[-2] if len(values) >= 2 else None  # the plateau test: within 1 point

@@ -90,12 +90,18 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
 
     trained = json.loads((record / "training.json").read_text())
     assert list(trained) == [r.name for r in RUNS] and all(t["train_s"] > 0 for t in trained.values())
+    assert [r.name for r in RUNS if not r.weights_kept] == [f"ours-ablation{k}" for k in range(4)] + ["ours-without-speedups"]
     for run in RUNS:
-        meta = json.loads((record / f"{run.name}.json").read_text())
-        assert meta["config"]["model"]["kind"] == run.model and (record / f"{run.name}-log.jsonl").stat().st_size > 0
-        assert meta["metadata"]["weights_dtype"] == "float16"
-        with safe_open(record / f"{run.name}.safetensors", "pt") as f:
-            assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
+        assert (record / f"{run.name}-log.jsonl").stat().st_size > 0
+        assert trained[run.name]["evaluated_step"] == trained[run.name]["steps"]  # smoke: validated at the end only
+        if not run.weights_kept:  # evaluated from the run folder's half-precision copy; no weight file in the record
+            assert trained[run.name]["checkpoint"] is None and not list(record.glob(f"{run.name}.*"))
+            meta = json.loads((tmp_path / "run" / run.name / "evaluated.json").read_text())
+        else:
+            meta = json.loads((record / f"{run.name}.json").read_text())
+            with safe_open(record / f"{run.name}.safetensors", "pt") as f:
+                assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
+        assert meta["config"]["model"]["kind"] == run.model and meta["metadata"]["weights_dtype"] == "float16"
     assert trained["stsu-seed1"]["config"]["seed"] == 1 and trained["stsu"]["config"]["seed"] == 0
     for run in RUNS[3:]:  # the second seed and the ablation rows: their own evaluations beside seed 0's
         assert all(f"{label}{run.suffix}" in every for label in ("Ours(1)", "Ours(3)") if run.model == "ours")
@@ -122,6 +128,15 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert "stetr" in speed and list(speed["stsu"]["ms_per_output"]) == ["recompute"]
     assert list(speed["stsu"]["ms_per_output"]["recompute"]) == ["1"]  # one frame whatever T: timed once
     assert list(speed["ours"]["ms_per_output"]["streaming"]) == ["1", "3", "5"]
+
+    # An ablation row's evaluation lost, and with the run folder gone its weights are nowhere: one line, no traceback.
+    kept = json.loads((record / "evaluations.json").read_text())
+    del kept["Ours(grid) [base]"]
+    (record / "evaluations.json").write_text(json.dumps(kept))
+    shutil.rmtree(tmp_path / "run")
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and "Traceback" not in res.stderr
+    assert "ours-ablation0: its weights are not kept in the record" in res.stderr.strip().splitlines()[-1]
 
 
 def results_json_checks(evals: dict) -> list[dict]:
