@@ -16,7 +16,8 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
 2. evaluate on ``synthetic:test`` (all 50 sequences) at 2 s spacing: STSU(1), PostMerge(3) on STSU's
    single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint
    ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and Ours(3) are two of its
-   cells), STETR(3); the seed-1 and ablation runs' evaluations carry their run's suffix (``STSU(1) seed 1``);
+   cells), STETR(3); the seed-1 and ablation runs' evaluations carry their run's suffix (``STSU(1) seed 1``),
+   and the ablation rows are evaluated on Ours(1) and Ours(3) only (the grid's corners);
 3. time each model (ms per output for T = 1, 3, 5; streaming for Ours);
 4. write ``docs/results.md`` (the table of docs/design.md §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
@@ -55,8 +56,10 @@ class Run:
     """One training of the benchmark and what is measured on its checkpoint.
 
     ``evaluations``: label → (past, future, method), or (P, F, "grid") for Ours' one-checkpoint ablation
-    over past ∈ 0…P × future ∈ 0…F in one pass (labels ``Ours(pP,fF)``). ``suffix`` is appended to every
-    label in the record (the seed-1 and ablation runs' evaluations stand beside the seed-0 ones).
+    over past ∈ 0…P × future ∈ 0…F in one pass (labels ``Ours(pP,fF)``), or (P, F, "corners") for the
+    grid's two corners only, one frame and the whole window (what the training ablation's table shows).
+    ``suffix`` is appended to every label in the record (the seed-1 and ablation runs' evaluations stand
+    beside the seed-0 ones).
     """
 
     name: str
@@ -88,10 +91,10 @@ RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True),
         Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True),
         Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
         Run("ours-seed1", "ours", ("seed=1",), {"Ours(grid)": (2, 2, "grid")}, suffix=" seed 1"),
-        *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "grid")},
+        *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "corners")},
               suffix=f" [{label}]", group="ablation", weights_kept=False) for k, (label, flags) in enumerate(ABLATION_ROWS)),
         # What the training speed-ups cost in accuracy: the last ablation row without them.
-        Run("ours-without-speedups", "ours", ABLATION_SCHEDULE + SPEEDUPS_OFF, {"Ours(grid)": (1, 1, "grid")},
+        Run("ours-without-speedups", "ours", ABLATION_SCHEDULE + SPEEDUPS_OFF, {"Ours(grid)": (1, 1, "corners")},
             suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check", weights_kept=False))
 SEED_SUFFIXES = ("", " seed 1")  # the main rows' two training seeds, as evaluation labels carry them
 # The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
@@ -193,10 +196,16 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
                      "cpu_s": result.get("cpu_s"), "steps": result["steps"], "evaluated_step": meta.get("step"),
                      "evaluated_val": meta.get("val"), "config": wanted}
     atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
+    _drop_in_progress(saved)
+    return _recorded(trained[name], record, run_dir)
+
+
+def _drop_in_progress(saved: Path) -> None:
+    """Delete a stage's copy in progress from the record once the stage is recorded (and the in-progress
+    folder once it holds nothing)."""
     shutil.rmtree(saved, ignore_errors=True)
     if saved.parent.exists() and not any(saved.parent.iterdir()):
         saved.parent.rmdir()
-    return _recorded(trained[name], record, run_dir)
 
 
 # A run's evaluated checkpoint in its run folder, where the record does not keep its weights (Run.weights_kept).
@@ -329,13 +338,19 @@ def _bootstrap_input(e: dict, metric: str):
     return e["per_sequence"], summarize_counters, metric
 
 
-def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, progress: bool) -> dict:
+def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, progress: bool,
+                   corners: bool = False, partial: Path | None = None) -> dict:
+    """Ours' grid of windows (or its corners) in one pass; ``partial`` keeps each finished test sequence's
+    predictions, so that an evaluation stopped with the session goes on (``evaluate_frame_grid``)."""
     from lanegraph.experiments.frame_ablation import evaluate_frame_grid
     from lanegraph.models.checkpoint import load_model
 
-    model, _, _ = load_model(checkpoint)
-    grid, _ = evaluate_frame_grid(model, seqs, past, future, spacing_s, progress, per_sequence=True)
-    return {w: _metrics(m) for w, m in grid.items()}
+    model, _, meta = load_model(checkpoint)
+    windows = [(0, 0), (past, future)] if corners else None
+    identity = {"checkpoint": Path(checkpoint).name, "step": meta.get("step"), "val": meta.get("val")}
+    grid, _ = evaluate_frame_grid(model, seqs, past, future, spacing_s, progress, per_sequence=True, windows=windows,
+                                  partial=partial, identity=identity)
+    return {w: _metrics(m) | {"earlier_s": m.get("earlier_s", 0.0)} for w, m in grid.items()}
 
 
 def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
@@ -376,15 +391,19 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
             print(f"bench paper: evaluating {key}", file=sys.stderr)
             t0 = time.time()
-            if method == "grid":  # the ablation in one pass: each frame's BEV map computed once for every window
-                grid = _evaluate_grid(checkpoint, seqs, p, f, settings.spacing_s, progress)
+            if method in ("grid", "corners"):  # the ablation in one pass: each frame's BEV map computed once
+                grid = _evaluate_grid(checkpoint, seqs, p, f, settings.spacing_s, progress, corners=method == "corners",
+                                      partial=record / IN_PROGRESS / f"{run.name}-evaluation")
+                # Its time includes what earlier runs spent on the sequences they finished (a resumed evaluation).
+                spent = time.time() - t0 + max(e.pop("earlier_s") for e in grid.values())
                 for (gp, gf), e in grid.items():
-                    evals[f"Ours(p{gp},f{gf}){run.suffix}"] = e | {"eval_s_grid": round(time.time() - t0, 1)}
-                evals[key] = {"eval_s": round(time.time() - t0, 1)}
+                    evals[f"Ours(p{gp},f{gf}){run.suffix}"] = e | {"eval_s_grid": round(spent, 1)}
+                evals[key] = {"eval_s": round(spent, 1)}
             else:
                 evals[key] = _evaluate(checkpoint, seqs, p, f, settings.spacing_s, method)
                 evals[key]["eval_s"] = round(time.time() - t0, 1)
             atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
+            _drop_in_progress(record / IN_PROGRESS / f"{run.name}-evaluation")
         if run.timed and run.model not in speed:
             speed[run.model] = _speed(checkpoint, settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")

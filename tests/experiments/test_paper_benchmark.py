@@ -83,7 +83,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     results = json.loads((record / "results.json").read_text())
     cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
     assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9
-    assert len(cells) == 9 + 9 + 5 * 4  # seeds 0 and 1: past × future ≤ 2; each ablation row and the speed check: ≤ 1
+    assert len(cells) == 9 + 9 + 5 * 2  # seeds 0 and 1: past × future ≤ 2; each ablation row and the speed check: (0, 0) and (1, 1)
     assert not (record / "in-progress").exists()  # every training finished: no copy of one in progress is kept
     # The record holds each evaluated model without optimizer state, its log and its training time.
     from lanegraph.experiments.paper_benchmark import RUNS
