@@ -383,8 +383,12 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
         checkpoint = trained[run.name]["checkpoint"]
         for label, (p, f, method) in run.evaluations.items():
             key = label + run.suffix
-            if key in evals:
+            earlier = evals.get(key)
+            if earlier is not None and (method in ("grid", "corners") or "stability" in earlier):
                 continue
+            # An evaluation from before the stability measures is made again (the same predictions and
+            # scores, the stability added); the time it took first stays counted in the run's total.
+            replaced_s = earlier.get("eval_s", 0.0) + earlier.get("eval_s_replaced", 0.0) if earlier else 0.0
             if checkpoint is None:
                 raise InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
                                  f"{out / run.name} is gone, so {key} cannot be evaluated: delete its entry to train it again")
@@ -402,6 +406,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             else:
                 evals[key] = _evaluate(checkpoint, seqs, p, f, settings.spacing_s, method)
                 evals[key]["eval_s"] = round(time.time() - t0, 1)
+                if replaced_s:
+                    evals[key]["eval_s_replaced"] = round(replaced_s, 1)
             atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
             _drop_in_progress(record / IN_PROGRESS / f"{run.name}-evaluation")
         if run.timed and run.model not in speed:
@@ -459,11 +465,13 @@ def hand_written_part(text: str) -> str:
 
 def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
     """Time spent per stage, summed over every invocation (work lost to an interruption and redone is
-    counted once): training (validation included), evaluation (rendering the test frames included), speed."""
+    counted once; an evaluation made again for a measure added later, twice): training (validation
+    included), evaluation (rendering the test frames included), speed."""
     train = sum(t["train_s"] for t in trained.values())
     # A grid's cells share its one pass: its time is on the "Ours(grid)…" entry (older records: on each cell).
     grids = {e["eval_s_all_nine"] for k, e in evals.items() if k.startswith("Ours(p") and "eval_s_all_nine" in e}
-    evaluate = sum(e.get("eval_s", 0.0) for k, e in evals.items() if not k.startswith("Ours(p")) + sum(grids)
+    evaluate = sum(e.get("eval_s", 0.0) + e.get("eval_s_replaced", 0.0) for k, e in evals.items()
+                   if not k.startswith("Ours(p")) + sum(grids)
     bench = sum(v["bench_s"] for v in speed.values())
     return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
             "total": round(train + evaluate + bench, 1)}

@@ -112,10 +112,13 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert res.returncode == 0 and "training" not in res.stderr and "evaluating" not in res.stderr
     assert doc.read_text() == text
 
-    # A record that lost STETR (a run stopped before it): STETR alone is trained, evaluated and timed.
+    # A record that lost STETR (a run stopped before it): STETR alone is trained, evaluated and timed; and
+    # one whose STSU(1) predates the stability measures: STSU(1) alone is evaluated again.
     for name, drop in (("training.json", "stetr"), ("evaluations.json", "STETR(3)"), ("speed.json", "stetr")):
         kept = json.loads((record / name).read_text())
         del kept[drop]
+        if name == "evaluations.json":
+            del kept["STSU(1)"]["stability"]
         (record / name).write_text(json.dumps(kept))
     shutil.rmtree(tmp_path / "run")
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
@@ -123,7 +126,10 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert "training stetr" in res.stderr and "training stsu" not in res.stderr and "training ours" not in res.stderr
     assert [p.name for p in (tmp_path / "run").iterdir()] == ["stetr"]
     again = json.loads(res.stdout)["evaluations"]
-    assert again["STSU(1)"] == out["evaluations"]["STSU(1)"] and again["Ours(3)"] == out["evaluations"]["Ours(3)"]
+    assert "evaluating STSU(1)" in res.stderr and "evaluating PostMerge(3)" not in res.stderr
+    timeless = lambda e: {k: v for k, v in e.items() if not k.startswith("eval_s")}
+    assert timeless(again["STSU(1)"]) == timeless(out["evaluations"]["STSU(1)"]) and again["Ours(3)"] == out["evaluations"]["Ours(3)"]
+    assert again["STSU(1)"]["eval_s_replaced"] == out["evaluations"]["STSU(1)"]["eval_s"]  # still in the total
     speed = json.loads((record / "speed.json").read_text())
     assert "stetr" in speed and list(speed["stsu"]["ms_per_output"]) == ["recompute"]
     assert list(speed["stsu"]["ms_per_output"]["recompute"]) == ["1"]  # one frame whatever T: timed once
