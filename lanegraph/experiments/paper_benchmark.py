@@ -11,8 +11,9 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
    ``configs/paper-ours.yaml`` and ``configs/paper-stetr.yaml``, 12,000 samples from 600 training scenes,
    validated on all 50 val sequences — and the four rows of Ours' training ablation on a smaller budget
    (:data:`ABLATION_ROWS`). The checkpoint with the best validation M-F goes into the record (weights
-   only, half precision; the ablation rows' stay in their run folder, see ``Run.weights_kept``) with the
-   training log and time; a record or run folder trained with another config is refused, not mixed in;
+   only, half precision; STSU's and Ours' of seed 0, the others' stay in their run folder, see
+   ``Run.weights_kept``) with the training log and time; a record or run folder trained with another
+   config is refused, not mixed in;
 2. evaluate on ``synthetic:test`` (all 50 sequences) at 2 s spacing: STSU(1), PostMerge(3) on STSU's
    single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint
    ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and Ours(3) are two of its
@@ -69,9 +70,10 @@ class Run:
     suffix: str = ""
     timed: bool = False  # speed measured on this run's checkpoint
     group: str = "main"  # main (the full budget) or ablation (a smaller one, the same for all four)
-    # The evaluated checkpoint goes into the record. The ablation rows keep only their log and evaluations:
-    # every committed weight file stays in every clone, and those rows are measured once, not reused.
-    weights_kept: bool = True
+    # The evaluated checkpoint goes into the record: for the two models of the headline comparison (STSU
+    # and Ours, seed 0) only. The other rows keep their log and evaluations: every committed weight file
+    # stays in every clone (the record aims at a pack under 300 MiB), and they are measured once, not reused.
+    weights_kept: bool = False
 
 
 # The ablation's training budget (6,000 samples) and its rows: Ours' three training changes added one at a
@@ -86,16 +88,16 @@ SPEEDUPS_OFF = ("model.attention_dropout=null", "model.frozen_stem=false")
 WITHOUT_SPEEDUPS = "+ offsets, without the speed-ups"
 _STSU_EVALS = {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")}
 # In the order they are trained: seed 0 of every model first (the paper's table), then seed 1, then the ablation.
-RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True),
-        Run("ours", "ours", (), {"Ours(grid)": (2, 2, "grid")}, timed=True),
+RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True, weights_kept=True),
+        Run("ours", "ours", (), {"Ours(grid)": (2, 2, "grid")}, timed=True, weights_kept=True),
         Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True),
         Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
         Run("ours-seed1", "ours", ("seed=1",), {"Ours(grid)": (2, 2, "grid")}, suffix=" seed 1"),
         *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "corners")},
-              suffix=f" [{label}]", group="ablation", weights_kept=False) for k, (label, flags) in enumerate(ABLATION_ROWS)),
+              suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)),
         # What the training speed-ups cost in accuracy: the last ablation row without them.
         Run("ours-without-speedups", "ours", ABLATION_SCHEDULE + SPEEDUPS_OFF, {"Ours(grid)": (1, 1, "corners")},
-            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check", weights_kept=False))
+            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check"))
 SEED_SUFFIXES = ("", " seed 1")  # the main rows' two training seeds, as evaluation labels carry them
 # The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
 ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "grid"),
@@ -353,6 +355,39 @@ def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_
     return {w: _metrics(m) | {"earlier_s": m.get("earlier_s", 0.0)} for w, m in grid.items()}
 
 
+# The checkpoint `lanegraph demo` ships is replaced by the benchmark's Ours (seed 0) only if that has the
+# higher M-F on all of synthetic:val with one frame and with three; both are evaluated here on the same frames.
+SHIPPED_RIVAL, SHIPPED_CHECK = "ours", "shipped-check.json"
+_SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
+
+
+def _shipped_check(checkpoint: str, record: Path, settings: PaperSettings, progress: bool) -> dict:
+    """The benchmark's Ours and the shipped checkpoint on ``synthetic:val`` (all 50 sequences; one in a smoke
+    run) with one frame and three → {"benchmark"/"shipped": {"Ours(1)"/"Ours(3)": metrics}, "beats": bool,
+    "eval_s"}, kept in the record's :data:`SHIPPED_CHECK` and read back from there."""
+    from lanegraph.data.synthetic_splits import benchmark_sequences
+    from lanegraph.shipped import shipped_checkpoint
+
+    path = record / SHIPPED_CHECK
+    if path.exists():
+        return json.loads(path.read_text(encoding="utf-8"))
+    print("bench paper: the benchmark's Ours against the shipped checkpoint on synthetic:val", file=sys.stderr)
+    seqs = cached_sequences(benchmark_sequences("val", 1 if settings.smoke else 50), max_frames=None)
+    t0, spent, out = time.time(), 0.0, {"split": "val", "sequences": len(seqs)}
+    for who, ckpt in (("benchmark", checkpoint), ("shipped", str(shipped_checkpoint()))):
+        grid = _evaluate_grid(ckpt, seqs, 1, 1, settings.spacing_s, progress, corners=True,
+                              partial=record / IN_PROGRESS / f"shipped-check-{who}")
+        spent += max(e.pop("earlier_s") for e in grid.values())
+        out[who] = {label: {k: v for k, v in grid[w].items() if not k.startswith("per_sequence")}
+                    for label, w in _SHIPPED_WINDOWS.items()}
+    out["beats"] = all(out["benchmark"][k]["M-F"] > out["shipped"][k]["M-F"] for k in _SHIPPED_WINDOWS)
+    out["eval_s"] = round(time.time() - t0 + spent, 1)
+    atomic_write_text(path, json.dumps(out, indent=1) + "\n")
+    for who in ("benchmark", "shipped"):
+        _drop_in_progress(record / IN_PROGRESS / f"shipped-check-{who}")
+    return out
+
+
 def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
                         plot: str | Path = "docs/img/ablation.png", settings: PaperSettings = PaperSettings(),
                         progress: bool = True, command: str = "lanegraph bench paper",
@@ -377,7 +412,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     evals_path, speed_path = record / "evaluations.json", record / "speed.json"
     evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
-    trained = {}
+    trained, shipped = {}, None
     for run in RUNS:
         trained[run.name] = _train(run, configs, out, record, settings, progress)
         checkpoint = trained[run.name]["checkpoint"]
@@ -411,9 +446,14 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
             _drop_in_progress(record / IN_PROGRESS / f"{run.name}-evaluation")
         if run.timed and run.model not in speed:
+            if checkpoint is None:
+                raise InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
+                                 f"{out / run.name} is gone, so it cannot be timed: delete its entry to train it again")
             speed[run.model] = _speed(checkpoint, settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
-    seconds = stage_seconds(trained, evals, speed)
+        if run.name == SHIPPED_RIVAL:
+            shipped = _shipped_check(checkpoint, record, settings, progress)
+    seconds = stage_seconds(trained, evals, speed, shipped)
     evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
     for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
         evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
@@ -421,7 +461,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
-              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds,
+              "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
               "road_kinds": road_kinds(settings.eval_split, limit)}
     _ablation_plot(evals, plot)
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"))
@@ -463,15 +503,15 @@ def hand_written_part(text: str) -> str:
     return "" if i < 0 else "\n" + text[i:]
 
 
-def stage_seconds(trained: dict, evals: dict, speed: dict) -> dict:
+def stage_seconds(trained: dict, evals: dict, speed: dict, shipped: dict | None = None) -> dict:
     """Time spent per stage, summed over every invocation (work lost to an interruption and redone is
     counted once; an evaluation made again for a measure added later, twice): training (validation
-    included), evaluation (rendering the test frames included), speed."""
+    included), evaluation (rendering the test frames included; the shipped check's on val too), speed."""
     train = sum(t["train_s"] for t in trained.values())
     # A grid's cells share its one pass: its time is on the "Ours(grid)…" entry (older records: on each cell).
     grids = {e["eval_s_all_nine"] for k, e in evals.items() if k.startswith("Ours(p") and "eval_s_all_nine" in e}
     evaluate = sum(e.get("eval_s", 0.0) + e.get("eval_s_replaced", 0.0) for k, e in evals.items()
-                   if not k.startswith("Ours(p")) + sum(grids)
+                   if not k.startswith("Ours(p")) + sum(grids) + (shipped or {}).get("eval_s", 0.0)
     bench = sum(v["bench_s"] for v in speed.values())
     return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
             "total": round(train + evaluate + bench, 1)}
@@ -680,6 +720,26 @@ def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
     plt.close(fig)
 
 
+def shipped_check_lines(check: dict | None) -> list[str]:
+    """The document's section on the shipped checkpoint against the benchmark's Ours ([] before it is measured)."""
+    if not check:
+        return []
+    lines = ["", "## The shipped checkpoint", "",
+             f"`lanegraph demo` runs the shipped checkpoint (`MODEL_CARD.md`); this run's Ours (seed 0) replaces it only "
+             f"if it has the higher M-F on all {check['sequences']} `synthetic:{check['split']}` sequences with one frame "
+             "and with three (frames 2 s apart). In %:", "",
+             "| checkpoint | Ours(1) M-F | Ours(3) M-F | Ours(3) Detect | Ours(3) C-F | Ours(3) C-F (edges) | "
+             "Ours(3) M-F, mean over sequences |", "|---|---|---|---|---|---|---|"]
+    for who, label in (("benchmark", "this run's Ours"), ("shipped", "shipped")):
+        e = check[who]
+        cells = [e["Ours(1)"]["M-F"], e["Ours(3)"]["M-F"], e["Ours(3)"]["Detect"], e["Ours(3)"]["C-F"],
+                 metric_value(e["Ours(3)"], EDGES), metric_value(e["Ours(3)"], SEQ_MEAN)]
+        lines.append(f"| {label} | " + " | ".join("–" if x is None else f"{100 * x:.2f}" for x in cells) + " |")
+    lines += ["", "This run's Ours " + ("beats the shipped checkpoint with both windows." if check["beats"] else
+                                        "does **not** beat the shipped checkpoint with both windows: it is not shipped.")]
+    return lines
+
+
 def results_markdown(result: dict, command: str, plot: Path) -> str:
     evals, speed, trained, s = result["evaluations"], result["speed"], result["trained"], result["settings"]
     # The machine the timings were taken on, as each speed record names it (older records did not).
@@ -792,6 +852,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                                                                   ("Ours(1)", EDGES), ("Ours(3)", EDGES),
                                                                   ("Ours(3)", SEQ_MEAN))]
             lines.append(f"| {label} | " + " | ".join("–" if x is None else f"{100 * x:.2f}" for x in cells) + " |")
+    lines += shipped_check_lines(result.get("shipped_check"))
     lines += ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
               f"## Training (timed on {machine})", "", f"![training]({Path('img') / 'paper-training.png'})", "",
               "Validation: every `val_every` steps on `synthetic:val` (its configs say which sequences and frames); "

@@ -71,6 +71,16 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     claims = {r[0]: r[1] for r in _table(text, "| claim | holds |")}
     assert claims == {c["claim"]: "yes" if c["holds"] else "**no**" for c in results_json_checks(every)}
     assert "**Smoke run:" in text  # the numbers are flagged as a pipeline check
+    # The shipped checkpoint against the run's Ours on val: the real model beats a smoke run's tiny one.
+    check = json.loads((record / "shipped-check.json").read_text())
+    assert check["sequences"] == 1 and check["beats"] is False
+    assert check["shipped"]["Ours(3)"]["M-F"] > check["benchmark"]["Ours(3)"]["M-F"]
+    assert check["shipped"]["Ours(1)"]["samples"] == check["benchmark"]["Ours(3)"]["samples"] > 0
+    assert check["shipped"]["Ours(1)"] != check["shipped"]["Ours(3)"]
+    shipped_rows = _table(text, "| checkpoint | Ours(1) M-F |")
+    assert [r[0] for r in shipped_rows] == ["this run's Ours", "shipped"]
+    assert shipped_rows[1][1:3] == [f"{100 * check['shipped'][k]['M-F']:.2f}" for k in ("Ours(1)", "Ours(3)")]
+    assert "does **not** beat the shipped checkpoint" in text
     sec = out["seconds"]
     assert sec["total"] >= sec["train"] > 0
     whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*evaluation ([\d.]+) min .*speed ([\d.]+) min", text)
@@ -90,7 +100,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
 
     trained = json.loads((record / "training.json").read_text())
     assert list(trained) == [r.name for r in RUNS] and all(t["train_s"] > 0 for t in trained.values())
-    assert [r.name for r in RUNS if not r.weights_kept] == [f"ours-ablation{k}" for k in range(4)] + ["ours-without-speedups"]
+    assert [r.name for r in RUNS if r.weights_kept] == ["stsu", "ours"]
     for run in RUNS:
         assert (record / f"{run.name}-log.jsonl").stat().st_size > 0
         assert trained[run.name]["evaluated_step"] == trained[run.name]["steps"]  # smoke: validated at the end only
