@@ -9,8 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from lanegraph.errors import InputError
 from lanegraph.geometry.bezier import bernstein_basis
+
+if TYPE_CHECKING:
+    from lanegraph.geometry.bev_grid import BEVGrid
+    from lanegraph.graph.lane_graph import LaneGraph
 
 THRESHOLDS = np.linspace(0.01, 0.10, 10)  # normalised-BEV distances at which points count as matched
 N_POINTS = 100  # samples per curve, t = k / 99
@@ -23,6 +29,10 @@ MAX_LANES_PER_SAMPLE = 500
 # float64, a few times that with the temporaries), so memory stays bounded whatever the lanes; blocks give
 # the numbers one block would, pair by pair (and blocks that fit the caches are faster than one large one).
 PAIRS_PER_BLOCK = 256
+# Up to SHARED_BLOCKS × PAIRS_PER_BLOCK pairs, a sample's distances are formed once and shared by the metrics
+# that need them (:func:`kept_pair_distances`): 1.6 kB a pair, 26 MB at the limit; above it each metric goes
+# block by block.
+SHARED_BLOCKS = 64
 
 
 def check_lane_count(n_lanes: int, sample_id: str, source: str) -> None:
@@ -69,3 +79,48 @@ def summarize(tp: np.ndarray, fp: np.ndarray, fn: np.ndarray, detected: int, gt_
         "samples": samples,
         "gt_lanes": gt_lanes,
     }
+
+
+def nearest_distances(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest-point distances a→b (..., n) and b→a (..., m) for point sets a (..., n, 2) and b (..., m, 2)
+    paired along their leading axes (broadcast)."""
+    d2 = (a**2).sum(-1)[..., :, None] + (b**2).sum(-1)[..., None, :] - 2.0 * a @ np.swapaxes(b, -1, -2)
+    np.maximum(d2, 0.0, out=d2)  # (..., n, m)
+    # The root of the nearest squared distance, not the nearest of all roots: the same numbers (sqrt is
+    # monotonic, correctly rounded), at n + m roots a pair instead of n × m.
+    return np.sqrt(d2.min(axis=-1)), np.sqrt(d2.min(axis=-2))
+
+
+def curve_samples(control_points: np.ndarray, grid: "BEVGrid") -> np.ndarray:
+    """Quadratic Beziers (N, 3, 2) in metres (cam-ground) → their N_POINTS samples (N, 100, 2) in the
+    normalised BEV of ``grid``."""
+    return CURVE_BASIS @ grid.normalized_from_metric(control_points)
+
+
+def pair_distances(pp: np.ndarray, gp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair of curves' nearest-point distances: pp (P, 100, 2) and gp (G, 100, 2) → a→b and b→a,
+    (P, G, 100) each, formed PAIRS_PER_BLOCK pairs at a time (each pair's numbers do not depend on the block)."""
+    a2b, b2a = np.empty((len(pp), len(gp), N_POINTS)), np.empty((len(pp), len(gp), N_POINTS))
+    for r, c in pair_blocks(len(pp), len(gp)):
+        a2b[r, c], b2a[r, c] = nearest_distances(pp[r, None], gp[None, c])
+    return a2b, b2a
+
+
+def kept_pair_distances(pred: "LaneGraph", gt: "LaneGraph", exist_thresh: float,
+                        grid: "BEVGrid") -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`pair_distances` of one sample's kept predictions (score > ``exist_thresh``) and its
+    ground-truth lanes, to hand to :meth:`StrictMetrics.update` and :meth:`EdgeMetrics.update` alike (they
+    would form the same numbers each); None where there is no pair or more than SHARED_BLOCKS ×
+    PAIRS_PER_BLOCK."""
+    kept = np.nonzero(pred.scores > exist_thresh)[0]
+    if not (len(kept) and len(gt)) or len(kept) * len(gt) > SHARED_BLOCKS * PAIRS_PER_BLOCK:
+        return None
+    return pair_distances(curve_samples(pred.control_points[kept], grid), curve_samples(gt.control_points, grid))
+
+
+def check_shared_distances(distances, n_kept: int, n_gt: int) -> None:
+    """Refuse distances handed to a metric that are not those of its kept predictions × ground-truth lanes."""
+    shape = (n_kept, n_gt, N_POINTS)
+    if distances[0].shape != shape or distances[1].shape != shape:
+        raise ValueError(f"shared distances of shape {distances[0].shape}, {distances[1].shape}: expected {shape} "
+                         "(kept predictions × ground-truth lanes × samples)")

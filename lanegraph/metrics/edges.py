@@ -46,20 +46,18 @@ import numpy as np
 from lanegraph.errors import InputError
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.definitions import CURVE_BASIS, N_POINTS, check_lane_count, pair_blocks, row_blocks
+from lanegraph.metrics.definitions import (
+    SHARED_BLOCKS,
+    check_lane_count,
+    check_shared_distances,
+    curve_samples,
+    pair_distances,
+    row_blocks,
+)
 
 # Lanes continuing one another in one chain (a super-lane) that C-F (edges) scores: every run of consecutive
 # pieces is a candidate, so the work grows with the cube of a chain's length; a real chain has a few pieces.
 MAX_CHAIN_LANES = 64
-
-
-def _nearest_distances(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For point sets a (P, n, 2) and b (G, m, 2): distances from each point of a to the nearest point of
-    each curve of b, (P, G, n), and from each point of b to the nearest point of each curve of a, (P, G, m)."""
-    a, b = a[:, None], b[None]
-    d2 = (a**2).sum(-1)[..., :, None] + (b**2).sum(-1)[..., None, :] - 2.0 * a @ np.swapaxes(b, -1, -2)
-    np.maximum(d2, 0.0, out=d2)  # (P, G, n, m)
-    return np.sqrt(d2.min(axis=-1)), np.sqrt(d2.min(axis=-2))  # the roots of the minima: as the minima of the roots
 
 
 def _tangents(cp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -155,7 +153,8 @@ class EdgeMetrics:
         n = max(len(groups), 1)
         return kept, where, groups, {(int(c // n), int(c % n)) for c in codes}
 
-    def _assign(self, pred: LaneGraph, gt: LaneGraph) -> tuple[np.ndarray, np.ndarray, list[list[int]], np.ndarray]:
+    def _assign(self, pred: LaneGraph, gt: LaneGraph, distances: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, list[list[int]], np.ndarray]:
         """:meth:`assign` with the super-edges as codes (:func:`_super_lanes`)."""
         check_lane_count(len(pred), pred.sample_id, "predictions")
         check_lane_count(len(gt), gt.sample_id, "ground truth")
@@ -164,19 +163,20 @@ class EdgeMetrics:
         where = np.full(len(kept), -1)
         if not (len(kept) and len(gt)):
             return kept, where, groups, s_codes
-        pp = CURVE_BASIS @ self.grid.normalized_from_metric(pred.control_points[kept])  # (P, 100, 2)
-        gp = CURVE_BASIS @ self.grid.normalized_from_metric(gt.control_points)  # (G, 100, 2)
+        pp, gp = curve_samples(pred.control_points[kept], self.grid), curve_samples(gt.control_points, self.grid)
         n_g = len(gt)
-        # Predictions in blocks whose distances to every lane fit in memory (a run needs all of its lanes);
-        # each prediction's nearest candidate is kept as the candidates come (the first of equals, as argmin).
-        for rows in row_blocks(len(kept), n_g, scale=64):  # (p, G, 100) twice: 1.6 kB a pair
-            p = pp[rows]
-            a2b, b2a = np.empty((len(p), n_g, N_POINTS)), np.empty((len(p), n_g, N_POINTS))
-            for r, c in pair_blocks(len(p), n_g):
-                a2b[r, c], b2a[r, c] = _nearest_distances(p[r], gp[c])
+        if distances is not None:
+            check_shared_distances(distances, len(kept), n_g)
+        # Predictions in blocks whose distances to every lane fit in memory (a run needs all of its lanes):
+        # one block up to SHARED_BLOCKS pair blocks, so shared distances are the block's. Each prediction's nearest
+        # candidate is kept as the candidates come (the first of equals, as argmin).
+        blocks = [slice(0, len(kept))] if distances is not None else \
+            row_blocks(len(kept), n_g, scale=SHARED_BLOCKS)
+        for rows in blocks:  # (p, G, 100) twice
+            a2b, b2a = distances if distances is not None else pair_distances(pp[rows], gp)
             cost = (a2b.mean(-1) + b2a.mean(-1)) / 2  # (p, G): every lane on its own
             best = cost.argmin(axis=1)
-            best_cost, owner = cost[np.arange(len(p)), best], of[best]
+            best_cost, owner = cost[np.arange(len(cost)), best], of[best]
             for s, (group, ring) in enumerate(zip(groups, rings)):
                 for run in _runs(group, ring):
                     d = (a2b[:, run].min(axis=1).mean(-1) + b2a[:, run].mean(axis=(1, 2))) / 2  # (p,)
@@ -186,9 +186,12 @@ class EdgeMetrics:
             where[rows][ok] = owner[ok]
         return kept, where, groups, s_codes
 
-    def update(self, pred: LaneGraph, gt: LaneGraph) -> None:
-        """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres)."""
-        kept, where, groups, s_codes = self._assign(pred, gt)
+    def update(self, pred: LaneGraph, gt: LaneGraph,
+               distances: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres).
+        ``distances``: this sample's :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the
+        caller formed them already."""
+        kept, where, groups, s_codes = self._assign(pred, gt, distances)
         self.samples += 1
         n_s = max(len(groups), 1)
         pos = np.full(len(pred), -1)

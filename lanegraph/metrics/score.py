@@ -6,7 +6,7 @@ import numpy as np
 
 from lanegraph.errors import InputError
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.definitions import check_lane_count
+from lanegraph.metrics.definitions import check_lane_count, kept_pair_distances
 from lanegraph.metrics.edges import EdgeMetrics, check_chains, summarize_edge_counters
 from lanegraph.metrics.strict import StrictMetrics
 from lanegraph.metrics.stsu import STSUMetrics, summarize_counters
@@ -63,8 +63,9 @@ def score_graphs(gt: list[LaneGraph], pred: list[LaneGraph], exist_thresh: float
             p = LaneGraph.empty(g.sample_id)
         before, edges_before = np.array(metrics.counters()), np.array(edges.counters())
         metrics.update(p, g)
-        strict.update(p, g)
-        edges.update(p, g)
+        shared = kept_pair_distances(p, g, exist_thresh, strict.grid)  # both variants' matching distances, formed once
+        strict.update(p, g, shared)
+        edges.update(p, g, shared)
         name = sequence_of(g.sample_id)
         groups[name] = groups.get(name, 0.0) + (np.array(metrics.counters()) - before)
         edge_groups[name] = edge_groups.get(name, 0.0) + (np.array(edges.counters()) - edges_before)

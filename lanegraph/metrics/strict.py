@@ -25,22 +25,15 @@ from scipy.optimize import linear_sum_assignment
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.graph.lane_graph import LaneGraph
 from lanegraph.metrics.definitions import (
-    CURVE_BASIS,
     N_POINTS,
     THRESHOLDS,
     check_lane_count,
+    check_shared_distances,
+    curve_samples,
+    nearest_distances,
     pair_blocks,
     summarize,
 )
-
-
-def _nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest-point distances a→b and b→a for point sets (..., 100, 2) paired along the leading axes."""
-    d2 = (a**2).sum(-1)[..., :, None] + (b**2).sum(-1)[..., None, :] - 2.0 * a @ np.swapaxes(b, -1, -2)
-    np.maximum(d2, 0.0, out=d2)
-    # The root of the nearest squared distance, not the nearest of all roots: the same numbers (sqrt is
-    # monotonic, correctly rounded), at 2 · 100 roots a pair instead of 100 × 100.
-    return np.sqrt(d2.min(axis=-1)), np.sqrt(d2.min(axis=-2))
 
 
 def _codes(pairs: np.ndarray, n: int) -> np.ndarray:
@@ -60,31 +53,38 @@ class StrictMetrics:
         self.matched = self.gt_lanes = self.samples = 0
         self.c_tp = self.c_fp = self.c_fn = 0
 
-    def update(self, pred: LaneGraph, gt: LaneGraph) -> None:
-        """Add one sample; a graph above :data:`~lanegraph.metrics.definitions.MAX_LANES_PER_SAMPLE` lanes is refused."""
+    def update(self, pred: LaneGraph, gt: LaneGraph,
+               distances: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Add one sample; a graph above :data:`~lanegraph.metrics.definitions.MAX_LANES_PER_SAMPLE` lanes is
+        refused. ``distances``: this sample's
+        :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the caller formed them already."""
         check_lane_count(len(pred), pred.sample_id, "predictions")
         check_lane_count(len(gt), gt.sample_id, "ground truth")
         self.samples += 1
         kept = np.nonzero(pred.scores > self.exist_thresh)[0]
         n_p, n_g = len(kept), len(gt)
         self.gt_lanes += n_g
-        pp = CURVE_BASIS @ self.grid.normalized_from_metric(pred.control_points[kept])  # (P, 100, 2)
-        gp = CURVE_BASIS @ self.grid.normalized_from_metric(gt.control_points)  # (G, 100, 2)
         match = np.full(n_p, -1)
         if n_p and n_g:
+            pp, gp = curve_samples(pred.control_points[kept], self.grid), curve_samples(gt.control_points, self.grid)
             # The (P, G) cost in blocks of pairs, so that memory stays bounded; one block keeps its distances.
             cost = np.empty((n_p, n_g))
-            blocks = pair_blocks(n_p, n_g)
-            for rows, cols in blocks:
-                a2b, b2a = _nearest(pp[rows, None], gp[None, cols])  # (p, g, 100) each
-                cost[rows, cols] = (a2b.mean(-1) + b2a.mean(-1)) / 2
+            blocks = [(slice(0, n_p), slice(0, n_g))] if distances is not None else pair_blocks(n_p, n_g)
+            if distances is not None:
+                check_shared_distances(distances, n_p, n_g)
+                a2b, b2a = distances
+                cost[:] = (a2b.mean(-1) + b2a.mean(-1)) / 2
+            else:
+                for rows, cols in blocks:
+                    a2b, b2a = nearest_distances(pp[rows, None], gp[None, cols])  # (p, g, 100) each
+                    cost[rows, cols] = (a2b.mean(-1) + b2a.mean(-1)) / 2
             rows, cols = linear_sum_assignment(cost)
             ok = cost[rows, cols] <= self.gate
             match[rows[ok]] = cols[ok]
             if len(blocks) == 1:
                 a2b, b2a = a2b[rows[ok], cols[ok]], b2a[rows[ok], cols[ok]]  # (M, 100)
             else:  # the matched pairs' distances again, pair by pair
-                pairs = [_nearest(pp[i:i + 1, None], gp[None, j:j + 1]) for i, j in zip(rows[ok], cols[ok])]
+                pairs = [nearest_distances(pp[i:i + 1, None], gp[None, j:j + 1]) for i, j in zip(rows[ok], cols[ok])]
                 a2b = np.array([x[0, 0] for x, _ in pairs]).reshape(-1, N_POINTS)
                 b2a = np.array([y[0, 0] for _, y in pairs]).reshape(-1, N_POINTS)
             tp = (a2b[..., None] < THRESHOLDS).sum(axis=(0, 1))

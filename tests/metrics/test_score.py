@@ -207,3 +207,28 @@ def test_scores_computed_in_small_blocks_are_those_of_one_block(monkeypatch):
     for pairs in (1, 3, 40):
         monkeypatch.setattr(definitions, "PAIRS_PER_BLOCK", pairs)
         assert score_graphs(gts, preds, per_sequence=True) == one_block, pairs
+
+
+def test_distances_shared_by_the_strict_and_edge_metrics_change_no_number(monkeypatch):
+    """Each sample's matching distances are formed once for both variants: the numbers are exactly those of
+    each metric forming its own, and distances of the wrong pairs are refused."""
+    import lanegraph.metrics.definitions as definitions
+    from lanegraph.metrics.definitions import kept_pair_distances
+    from lanegraph.metrics.edges import EdgeMetrics
+
+    gts, preds = random_lane_graphs(5, lanes=10, seed=3, noise_m=0.4)
+    shared = score_graphs(gts, preds, per_sequence=True)
+    monkeypatch.setattr(definitions, "SHARED_BLOCKS", 0)  # nothing shared: every metric on its own
+    assert score_graphs(gts, preds, per_sequence=True) == shared
+    monkeypatch.undo()
+    for metric in (StrictMetrics, EdgeMetrics):
+        alone, given = metric(), metric()
+        for g, p in zip(gts, preds):
+            d = kept_pair_distances(p, g, 0.3, given.grid)
+            assert d is not None and d[0].shape == (int((p.scores > 0.3).sum()), len(g), 100)
+            alone.update(p, g)
+            given.update(p, g, d)
+        assert given.compute() == alone.compute()
+        with pytest.raises(ValueError, match="kept predictions × ground-truth lanes"):
+            metric().update(preds[0], gts[0], (d[0][:, :1], d[1][:, :1]))  # one lane's columns only
+    assert kept_pair_distances(LaneGraph.empty("x/0"), gts[0], 0.3, StrictMetrics().grid) is None
