@@ -31,7 +31,6 @@ from lanegraph.sim.road_network import SPACING_M, Lane, Marking, RoadNetwork, Su
 if TYPE_CHECKING:
     from lanegraph.sim.world import GivenWorld
 
-EARTH_RADIUS_M = 6_378_137.0
 # The shortest drive on a map with random routes: a map too small for ``--duration`` gets shorter clips
 # (lanegraph.sim.dataset_writer.map_sequence), down to this. lanegraph.sim.world asks a route to cover the
 # drive at up to 15 m/s plus 60 m of road ahead, so a map needs a chain of successor lanes this long.
