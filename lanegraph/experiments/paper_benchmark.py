@@ -87,12 +87,13 @@ ABLATION_ROWS = (("base", ("data.random_frames=false", "model.mask_unseen=false"
 SPEEDUPS_OFF = ("model.attention_dropout=null", "model.frozen_stem=false")
 WITHOUT_SPEEDUPS = "+ offsets, without the speed-ups"
 _STSU_EVALS = {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")}
-# In the order they are trained: seed 0 of every model first (the paper's table), then seed 1, then the ablation.
+# In the order they are trained: the headline comparison first (STSU and Ours, seed 0, then seed 1: what the
+# claims need decided, should the budget run out), then STETR, then the ablation.
 RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True, weights_kept=True),
         Run("ours", "ours", (), {"Ours(grid)": (2, 2, "grid")}, timed=True, weights_kept=True),
-        Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True),
         Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
         Run("ours-seed1", "ours", ("seed=1",), {"Ours(grid)": (2, 2, "grid")}, suffix=" seed 1"),
+        Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True),
         *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "corners")},
               suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)),
         # What the training speed-ups cost in accuracy: the last ablation row without them.

@@ -113,7 +113,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
                 assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
         assert meta["config"]["model"]["kind"] == run.model and meta["metadata"]["weights_dtype"] == "float16"
     assert trained["stsu-seed1"]["config"]["seed"] == 1 and trained["stsu"]["config"]["seed"] == 0
-    for run in RUNS[3:]:  # the second seed and the ablation rows: their own evaluations beside seed 0's
+    for run in [r for r in RUNS if r.suffix]:  # the second seed and the ablation rows: their own evaluations beside seed 0's
         assert all(f"{label}{run.suffix}" in every for label in ("Ours(1)", "Ours(3)") if run.model == "ours")
     assert every["STSU(1) seed 1"] != every["STSU(1)"]
     # A fresh clone has the record but no run folder: every stage is read back, the same document rewritten.
