@@ -215,6 +215,12 @@ def _drop_in_progress(saved: Path) -> None:
 EVALUATED = "evaluated.json"
 
 
+def _weights_gone(record: Path, out: Path, run: Run, what: str) -> InputError:
+    """The one-line error for a recorded run whose weights are neither in the record nor in its run folder."""
+    return InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
+                      f"{out / run.name} is gone, so {what}: delete its entry to train it again")
+
+
 def _recorded(entry: dict, record: Path, run_dir: Path) -> dict:
     """A recorded run's entry with ``checkpoint`` as a path to evaluate: the record's file, or for a run whose
     weights the record does not keep, its run folder's half-precision copy (None once that folder is gone)."""
@@ -426,8 +432,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             # scores, the stability added); the time it took first stays counted in the run's total.
             replaced_s = earlier.get("eval_s", 0.0) + earlier.get("eval_s_replaced", 0.0) if earlier else 0.0
             if checkpoint is None:
-                raise InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
-                                 f"{out / run.name} is gone, so {key} cannot be evaluated: delete its entry to train it again")
+                raise _weights_gone(record, out, run, f"{key} cannot be evaluated")
             seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
             print(f"bench paper: evaluating {key}", file=sys.stderr)
             t0 = time.time()
@@ -448,8 +453,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             _drop_in_progress(record / IN_PROGRESS / f"{run.name}-evaluation")
         if run.timed and run.model not in speed:
             if checkpoint is None:
-                raise InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
-                                 f"{out / run.name} is gone, so it cannot be timed: delete its entry to train it again")
+                raise _weights_gone(record, out, run, "it cannot be timed")
             speed[run.model] = _speed(checkpoint, settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
         if run.name == SHIPPED_RIVAL:

@@ -51,6 +51,7 @@ from lanegraph.metrics.definitions import (
     check_lane_count,
     check_shared_distances,
     curve_samples,
+    kept_pair_distances,
     pair_distances,
     row_blocks,
 )
@@ -163,10 +164,13 @@ class EdgeMetrics:
         where = np.full(len(kept), -1)
         if not (len(kept) and len(gt)):
             return kept, where, groups, s_codes
-        pp, gp = curve_samples(pred.control_points[kept], self.grid), curve_samples(gt.control_points, self.grid)
         n_g = len(gt)
+        if distances is None:
+            distances = kept_pair_distances(pred, gt, self.exist_thresh, self.grid)
         if distances is not None:
             check_shared_distances(distances, len(kept), n_g)
+        else:
+            pp, gp = curve_samples(pred.control_points[kept], self.grid), curve_samples(gt.control_points, self.grid)
         # Predictions in blocks whose distances to every lane fit in memory (a run needs all of its lanes):
         # one block up to SHARED_BLOCKS pair blocks, so shared distances are the block's. Each prediction's nearest
         # candidate is kept as the candidates come (the first of equals, as argmin).
@@ -190,7 +194,7 @@ class EdgeMetrics:
                distances: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres).
         ``distances``: this sample's :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the
-        caller formed them already."""
+        caller formed them already (else formed here)."""
         kept, where, groups, s_codes = self._assign(pred, gt, distances)
         self.samples += 1
         n_s = max(len(groups), 1)

@@ -30,6 +30,7 @@ from lanegraph.metrics.definitions import (
     check_lane_count,
     check_shared_distances,
     curve_samples,
+    kept_pair_distances,
     nearest_distances,
     pair_blocks,
     summarize,
@@ -57,7 +58,7 @@ class StrictMetrics:
                distances: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Add one sample; a graph above :data:`~lanegraph.metrics.definitions.MAX_LANES_PER_SAMPLE` lanes is
         refused. ``distances``: this sample's
-        :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the caller formed them already."""
+        :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the caller formed them already (else formed here)."""
         check_lane_count(len(pred), pred.sample_id, "predictions")
         check_lane_count(len(gt), gt.sample_id, "ground truth")
         self.samples += 1
@@ -66,23 +67,22 @@ class StrictMetrics:
         self.gt_lanes += n_g
         match = np.full(n_p, -1)
         if n_p and n_g:
-            pp, gp = curve_samples(pred.control_points[kept], self.grid), curve_samples(gt.control_points, self.grid)
-            # The (P, G) cost in blocks of pairs, so that memory stays bounded; one block keeps its distances.
-            cost = np.empty((n_p, n_g))
-            blocks = [(slice(0, n_p), slice(0, n_g))] if distances is not None else pair_blocks(n_p, n_g)
-            if distances is not None:
+            if distances is None:
+                distances = kept_pair_distances(pred, gt, self.exist_thresh, self.grid)
+            if distances is not None:  # every pair's distances at once
                 check_shared_distances(distances, n_p, n_g)
-                a2b, b2a = distances
-                cost[:] = (a2b.mean(-1) + b2a.mean(-1)) / 2
-            else:
-                for rows, cols in blocks:
+                cost = (distances[0].mean(-1) + distances[1].mean(-1)) / 2
+            else:  # too many pairs to hold: the (P, G) cost in blocks of pairs, so that memory stays bounded
+                pp, gp = curve_samples(pred.control_points[kept], self.grid), curve_samples(gt.control_points, self.grid)
+                cost = np.empty((n_p, n_g))
+                for rows, cols in pair_blocks(n_p, n_g):
                     a2b, b2a = nearest_distances(pp[rows, None], gp[None, cols])  # (p, g, 100) each
                     cost[rows, cols] = (a2b.mean(-1) + b2a.mean(-1)) / 2
             rows, cols = linear_sum_assignment(cost)
             ok = cost[rows, cols] <= self.gate
             match[rows[ok]] = cols[ok]
-            if len(blocks) == 1:
-                a2b, b2a = a2b[rows[ok], cols[ok]], b2a[rows[ok], cols[ok]]  # (M, 100)
+            if distances is not None:
+                a2b, b2a = distances[0][rows[ok], cols[ok]], distances[1][rows[ok], cols[ok]]  # (M, 100)
             else:  # the matched pairs' distances again, pair by pair
                 pairs = [nearest_distances(pp[i:i + 1, None], gp[None, j:j + 1]) for i, j in zip(rows[ok], cols[ok])]
                 a2b = np.array([x[0, 0] for x, _ in pairs]).reshape(-1, N_POINTS)

@@ -218,7 +218,7 @@ def test_distances_shared_by_the_strict_and_edge_metrics_change_no_number(monkey
 
     gts, preds = random_lane_graphs(5, lanes=10, seed=3, noise_m=0.4)
     shared = score_graphs(gts, preds, per_sequence=True)
-    monkeypatch.setattr(definitions, "SHARED_BLOCKS", 0)  # nothing shared: every metric on its own
+    monkeypatch.setattr(definitions, "SHARED_BLOCKS", 0)  # nothing held at once: every metric block by block
     assert score_graphs(gts, preds, per_sequence=True) == shared
     monkeypatch.undo()
     for metric in (StrictMetrics, EdgeMetrics):
