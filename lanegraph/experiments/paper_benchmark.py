@@ -42,6 +42,7 @@ import numpy as np
 from lanegraph.atomic_files import atomic_write_text
 from lanegraph.config import load_config
 from lanegraph.data.dataset import cached_sequences
+from lanegraph.experiments.plateau_check import PLATEAU_M_F, plateau_check
 from lanegraph.errors import InputError
 
 # Each model's training config, a file of the configs folder (the repository's configs/: --configs DIR).
@@ -365,6 +366,7 @@ def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_
 # The checkpoint `lanegraph demo` ships is replaced by the benchmark's Ours (seed 0) only if that has the
 # higher M-F on all of synthetic:val with one frame and with three; both are evaluated here on the same frames.
 SHIPPED_RIVAL, SHIPPED_CHECK = "ours", "shipped-check.json"
+PLATEAU_CHECK = "plateau-check.json"  # the main runs' last two validations on every val frame (plateau_check)
 _SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
 
 
@@ -419,6 +421,9 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     evals_path, speed_path = record / "evaluations.json", record / "speed.json"
     evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
+    plateau_path = record / PLATEAU_CHECK
+    plateau = json.loads(plateau_path.read_text()) if plateau_path.exists() else {}
+    val_seqs = None  # every val frame, for the plateau check, rendered on first need
     trained, shipped = {}, None
     for run in RUNS:
         trained[run.name] = _train(run, configs, out, record, settings, progress)
@@ -456,9 +461,14 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
                 raise _weights_gone(record, out, run, "it cannot be timed")
             speed[run.model] = _speed(checkpoint, settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
+        if run.group == "main" and run.name not in plateau:
+            print(f"bench paper: {run.name}: its last two validations on every synthetic:val frame", file=sys.stderr)
+            val_seqs = val_seqs or cached_sequences(benchmark_sequences("val", 1 if settings.smoke else 50), max_frames=None)
+            plateau[run.name] = plateau_check(out / run.name, val_seqs, progress)
+            atomic_write_text(plateau_path, json.dumps(plateau, indent=1) + "\n")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, settings, progress)
-    seconds = stage_seconds(trained, evals, speed, shipped)
+    seconds = stage_seconds(trained, evals, speed, shipped, plateau)
     evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
     for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
         evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
@@ -467,9 +477,10 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
+              "plateau_check": plateau,
               "road_kinds": road_kinds(settings.eval_split, limit)}
     _ablation_plot(evals, plot)
-    _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"))
+    _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
@@ -508,15 +519,18 @@ def hand_written_part(text: str) -> str:
     return "" if i < 0 else "\n" + text[i:]
 
 
-def stage_seconds(trained: dict, evals: dict, speed: dict, shipped: dict | None = None) -> dict:
+def stage_seconds(trained: dict, evals: dict, speed: dict, shipped: dict | None = None,
+                  plateau: dict | None = None) -> dict:
     """Time spent per stage, summed over every invocation (work lost to an interruption and redone is
     counted once; an evaluation made again for a measure added later, twice): training (validation
-    included), evaluation (rendering the test frames included; the shipped check's on val too), speed."""
+    included), evaluation (rendering the test frames included; the shipped and plateau checks' on val too),
+    speed."""
     train = sum(t["train_s"] for t in trained.values())
     # A grid's cells share its one pass: its time is on the "Ours(grid)…" entry (older records: on each cell).
     grids = {e["eval_s_all_nine"] for k, e in evals.items() if k.startswith("Ours(p") and "eval_s_all_nine" in e}
     evaluate = sum(e.get("eval_s", 0.0) + e.get("eval_s_replaced", 0.0) for k, e in evals.items()
                    if not k.startswith("Ours(p")) + sum(grids) + (shipped or {}).get("eval_s", 0.0)
+    evaluate += sum(c.get("eval_s", 0.0) for c in (plateau or {}).values())
     bench = sum(v["bench_s"] for v in speed.values())
     return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
             "total": round(train + evaluate + bench, 1)}
@@ -689,9 +703,10 @@ def _validation_summary(log: Path, entry: dict) -> dict:
     return {"last": last, "last_change": change, "evaluated_step": meta.get("step"), "evaluated_val": meta.get("val")}
 
 
-def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
+def _training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dict | None = None) -> None:
     """Each run's training loss (running mean of 20 logged steps) and its validation M-F, from the training
-    logs in the record (``NAME-log.jsonl``)."""
+    logs in the record (``NAME-log.jsonl``); where the plateau check scored a run's last two validations on
+    every val frame, those two as stars joined by a dashed line."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -709,6 +724,11 @@ def _training_plot(record: Path, names: tuple[str, ...], path: Path) -> None:
             steps = list(val)
             right.plot(steps, [100 * v["M-F"] for v in val.values()], "o-" if "ablation" not in name else "^:",
                        color=color, label=name)
+        check = (plateau or {}).get(name, {})
+        if "best" in check:
+            pair = [check["best"], check["last"]]
+            right.plot([c["step"] for c in pair], [100 * c["M-F"] for c in pair], "*--", color=color, markersize=11,
+                       label=f"{name}, every val frame")
     left.set_xlabel("step")
     left.set_ylabel("training loss (running mean)")
     left.set_title("training loss", fontsize=9)
@@ -862,10 +882,16 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
               f"## Training (timed on {machine})", "", f"![training]({Path('img') / 'paper-training.png'})", "",
               "Validation: every `val_every` steps on `synthetic:val` (its configs say which sequences and frames); "
               "the checkpoint evaluated above is each run's best by validation M-F (the trainer's rule, the same for "
-              "every model). A run has reached its plateau when its last two validations are within 1 point of M-F.", "",
+              "every model). A run has reached its plateau when its last two validations are within "
+              f"{100 * PLATEAU_M_F:g} point of M-F. The validation's few frames per sequence make two scores of the "
+              "same weights differ by about that much, so for the main runs the checkpoints of the last two "
+              "validations (the best and the last, where the best is the one before the last) are scored again on "
+              "every frame of the val sequences (`lanegraph.experiments.plateau_check`; stars in the picture), and "
+              "that decides their plateau.", "",
               "| run | steps | samples | time | validation at the last step: M-F / Detect / C-F (%) | last two "
-              "validations' M-F: change (points) | plateau | checkpoint evaluated: step, its validation M-F / Detect / "
-              "C-F (%) |", "|---|---|---|---|---|---|---|---|"]
+              "validations' M-F: change (points) | plateau | the same two on every val frame: M-F (%), change | "
+              "plateau, every frame | checkpoint evaluated: step, its validation M-F / Detect / C-F (%) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
 
     def mdc(v):
         return f"{100 * v['M-F']:.1f} / {100 * v['Detect']:.1f} / {100 * v['C-F']:.1f}" if v else "–"
@@ -876,9 +902,19 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         best = f"step {v['evaluated_step']}: {mdc(v.get('evaluated_val'))}" if v.get("evaluated_step") else "–"
         change = v.get("last_change")
         samples = t["steps"] * t.get("config", {}).get("optim", {}).get("batch_size", 0) or "–"
+        check = result.get("plateau_check", {}).get(name)
+        if check is None:
+            full, full_plateau = "–", "–"
+        elif "best" in check:
+            full = (f"step {check['best']['step']}: {100 * check['best']['M-F']:.2f} → step {check['last']['step']}: "
+                    f"{100 * check['last']['M-F']:.2f} ({100 * check['change']:+.2f})")
+            full_plateau = "yes" if check["plateau"] else "**no**"
+        else:
+            full, full_plateau = f"not measured: {check['unavailable']}", "–"
         lines.append(f"| {name} | {t['steps']} | {samples} | {t['train_s'] / 60:.1f} min | {last} | "
                      f"{'–' if change is None else f'{100 * change:+.2f}'} | "
-                     f"{'–' if change is None else ('yes' if abs(change) <= 0.01 else '**no**')} | {best} |")
+                     f"{'–' if change is None else ('yes' if abs(change) <= PLATEAU_M_F else '**no**')} | {full} | "
+                     f"{full_plateau} | {best} |")
     sec = result["seconds"]
     lines += ["", f"The whole run: {sec['total'] / 3600:.2f} h — training {sec['train'] / 60:.1f} min (validation "
               f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "

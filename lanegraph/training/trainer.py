@@ -291,11 +291,16 @@ class Trainer:
         return metrics.compute()
 
     # ----------------------------------------------------------- checkpoints
-    def save(self, name: str, extra_meta: dict | None = None) -> None:
+    def save(self, name: str, extra_meta: dict | None = None, resumable: bool = True) -> None:
+        """Write checkpoint ``name`` of the run folder; ``resumable`` adds the optimizer moments and the RNG state
+        that :meth:`resume` reads (only "last" needs them: "best" is for evaluation and ``optim.init_from``, and
+        without them it is a third of the size)."""
         if self.rank != 0:
             return
-        tensors = _optimizer_tensors(self.opt)
-        tensors["rng/torch"] = torch.get_rng_state()
+        tensors = {}
+        if resumable:
+            tensors = _optimizer_tensors(self.opt)
+            tensors["rng/torch"] = torch.get_rng_state()
         save_checkpoint(self.out / name, self.model, self.cfg, {"step": self.step, "best_M-F": self.best, **(extra_meta or {})},
                         tensors)
 
@@ -385,7 +390,7 @@ class Trainer:
                         log.flush()
                         if self.best is None or result["M-F"] > self.best:
                             self.best = result["M-F"]
-                            self.save("best", {"val": val})
+                            self.save("best", {"val": val}, resumable=False)
                         bar.set_postfix(self.progress_postfix(stats["loss"]))
                     self._barrier()  # the others wait for process 0's validation
                 if self.step % cfg.checkpoint_every == 0 or self.step in (cfg.optim.steps, end):

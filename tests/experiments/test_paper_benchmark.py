@@ -81,6 +81,14 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert [r[0] for r in shipped_rows] == ["this run's Ours", "shipped"]
     assert shipped_rows[1][1:3] == [f"{100 * check['shipped'][k]['M-F']:.2f}" for k in ("Ours(1)", "Ours(3)")]
     assert "does **not** beat the shipped checkpoint" in text
+    # The main runs' plateau check: a smoke run validates at its end only, so there is no pair to score again.
+    from lanegraph.experiments.paper_benchmark import RUNS
+
+    plateau = json.loads((record / "plateau-check.json").read_text())
+    assert list(plateau) == [r.name for r in RUNS if r.group == "main"] == ["stsu", "ours", "stsu-seed1", "ours-seed1", "stetr"]
+    assert all("its best validation is its last (step 2)" in c["unavailable"] for c in plateau.values())
+    rows = {r[0]: r for r in _table(text, "| run | steps | samples |")}
+    assert rows["stsu"][7].startswith("not measured: its best validation is its last") and rows["ours-ablation0"][7] == "–"
     sec = out["seconds"]
     assert sec["total"] >= sec["train"] > 0
     whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*evaluation ([\d.]+) min .*speed ([\d.]+) min", text)
@@ -96,8 +104,6 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert len(cells) == 9 + 9 + 5 * 2  # seeds 0 and 1: past × future ≤ 2; each ablation row and the speed check: (0, 0) and (1, 1)
     assert not (record / "in-progress").exists()  # every training finished: no copy of one in progress is kept
     # The record holds each evaluated model without optimizer state, its log and its training time.
-    from lanegraph.experiments.paper_benchmark import RUNS
-
     trained = json.loads((record / "training.json").read_text())
     assert list(trained) == [r.name for r in RUNS] and all(t["train_s"] > 0 for t in trained.values())
     assert [r.name for r in RUNS if r.weights_kept] == ["stsu", "ours"]

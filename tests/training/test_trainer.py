@@ -5,6 +5,7 @@ import torch
 
 from lanegraph.config import load_config
 from lanegraph.errors import InputError
+from lanegraph.models.checkpoint import read_checkpoint
 from lanegraph.training.trainer import Trainer
 
 
@@ -47,6 +48,20 @@ def test_a_stopped_and_resumed_run_continues_the_same_loss_curve(data, tmp_path)
     assert (tmp_path / "b" / "best.json").exists() and (tmp_path / "b" / "last.safetensors").exists()
     log = [json.loads(l) for l in (tmp_path / "b" / "log.jsonl").read_text().splitlines()]
     assert any("val" in r for r in log)
+
+
+def test_only_the_last_checkpoint_carries_what_resuming_needs(data, tmp_path):
+    """"last" keeps the optimizer moments and the RNG state; "best" (evaluation, init_from) keeps the weights
+    alone, so it is the smaller file, and its weights are the model's."""
+    trainer = Trainer(_cfg(data, steps=2), tmp_path / "run")
+    trainer.run(progress=False)
+    _, last = read_checkpoint(tmp_path / "run" / "last.json")
+    _, best = read_checkpoint(tmp_path / "run" / "best.json")
+    assert any(k.startswith("extra/opt/") for k in last) and "extra/rng/torch" in last
+    assert not [k for k in best if not k.startswith("model/")]
+    assert sorted(best) == sorted(k for k in last if k.startswith("model/"))
+    size = lambda name: (tmp_path / "run" / f"{name}.safetensors").stat().st_size
+    assert size("best") < size("last") / 2
 
 
 def _logged_steps(out) -> list[int]:

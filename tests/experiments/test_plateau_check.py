@@ -1,0 +1,46 @@
+import json
+
+import pytest
+
+from lanegraph.config import load_config
+from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, open_sequences
+from lanegraph.experiments.plateau_check import plateau_check
+from lanegraph.training.trainer import Trainer
+
+
+def _train(dataset, out, steps, val_every, lr="2e-4"):
+    # Group norm: no running statistics, so with a vanishing learning rate the weights of two steps score alike.
+    overrides = [f"data.train={dataset}", f"data.val={dataset}", "data.val_limit=1", "model.image_width=160",
+                 "model.image_height=96", "model.d_model=32", "model.n_heads=2", "model.ffn_dim=32", "model.n_encoder=1",
+                 "model.n_decoder=1", "model.n_queries=8", "model.feature_channels=8", "model.bev_resolution_m=2.0",
+                 "model.bev_downsample=2", "model.norm=group", "model.backbone_norm=group", f"optim.steps={steps}",
+                 "optim.batch_size=1", f"optim.lr={lr}", f"val_every={val_every}", "checkpoint_every=1"]
+    Trainer(load_config(None, overrides), out).run(progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def val_sequences(tiny_dataset):
+    return open_sequences(str(tiny_dataset), "val")
+
+
+def test_the_last_two_validations_are_scored_again_on_every_frame_with_the_validation_window(tiny_dataset, tmp_path,
+                                                                                             val_sequences):
+    run = _train(tiny_dataset, tmp_path / "run", steps=2, val_every=1, lr="1e-12")
+    assert json.loads((run / "best.json").read_text())["metadata"]["step"] == 1  # step 2 scores the same: not better
+    check = plateau_check(run, val_sequences)
+    assert (check["best"]["step"], check["last"]["step"]) == (1, 2)
+    assert (check["past"], check["future"], check["sequences"]) == (1, 1, 1)
+    labelled = len(LaneGraphDataset(val_sequences, FrameSampling(1, 1, spacing_s=2.0)))  # every labelled frame
+    assert check["best"]["samples"] == check["last"]["samples"] == labelled > 1
+    assert check["change"] == check["last"]["M-F"] - check["best"]["M-F"] == 0.0 and check["plateau"] is True
+    assert check["eval_s"] > 0
+
+
+def test_a_run_without_the_checkpoints_of_its_last_two_validations_says_why_it_is_not_measured(tiny_dataset, tmp_path,
+                                                                                              val_sequences):
+    once = _train(tiny_dataset, tmp_path / "once", steps=2, val_every=100)  # validated at its end only
+    assert "its best validation is its last (step 2)" in plateau_check(once, val_sequences)["unavailable"]
+    (once / "best.json").unlink()
+    assert "no longer holds the run's best and last checkpoints" in plateau_check(once, val_sequences)["unavailable"]
+    assert "no longer holds" in plateau_check(tmp_path / "gone", val_sequences)["unavailable"]
