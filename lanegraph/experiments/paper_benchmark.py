@@ -367,6 +367,7 @@ def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_
 # higher M-F on all of synthetic:val with one frame and with three; both are evaluated here on the same frames.
 SHIPPED_RIVAL, SHIPPED_CHECK = "ours", "shipped-check.json"
 PLATEAU_CHECK = "plateau-check.json"  # the main runs' last two validations on every val frame (plateau_check)
+FAILURE_CASES, FAILURE_PICTURE = "failure-cases.json", "paper-failures.png"  # where Ours(3) trails STSU(1) most
 _SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
 
 
@@ -481,11 +482,43 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "road_kinds": road_kinds(settings.eval_split, limit)}
     _ablation_plot(evals, plot)
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
+    result["failure_cases"] = _failure_cases(trained, evals, result["road_kinds"], settings, seqs, record / FAILURE_CASES,
+                                             Path(plot).with_name(FAILURE_PICTURE))
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
     atomic_write_text(record / "results.json", json.dumps(result, indent=1) + "\n")
     return result
+
+
+def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSettings, seqs: list | None,
+                   record_path: Path, picture: Path) -> list[dict] | None:
+    """Seed 0's Ours(3) against STSU(1): for each kind of road, the test sequence and frame where Ours trails
+    most (:mod:`lanegraph.experiments.failure_cases`), drawn into ``picture`` and kept in ``record_path``;
+    read back while both exist. None before both models are trained and evaluated."""
+    from lanegraph.data.synthetic_splits import benchmark_sequences
+    from lanegraph.experiments.failure_cases import Contender, case_record, failure_picture, worst_sequences
+
+    if record_path.exists() and picture.exists():
+        return json.loads(record_path.read_text(encoding="utf-8"))
+    ours, stsu = evals.get("Ours(3)"), evals.get("STSU(1)")
+    ours_ckpt, stsu_ckpt = (trained.get(n, {}).get("checkpoint") for n in ("ours", "stsu"))
+    if not (ours and stsu and ours_ckpt and stsu_ckpt):
+        return None
+    cases = worst_sequences(_sequence_m_f(ours), _sequence_m_f(stsu), kinds)
+    wanted = {c.sequence for c in cases}
+    if seqs is None:  # nothing evaluated in this invocation: render only the sequences drawn
+        limit = 1 if settings.smoke else settings.eval_limit
+        seqs = cached_sequences([q for q in benchmark_sequences(settings.eval_split, limit) if q.name in wanted],
+                                max_frames=None)
+    print("bench paper: drawing where Ours(3) trails STSU(1) most", file=sys.stderr)
+    past, future, _ = _STSU_EVALS["STSU(1)"]
+    # Ours(3) is the grid's cell (p1,f1): one past and one future frame.
+    done = failure_picture(cases, {q.name: q for q in seqs if q.name in wanted}, Contender("Ours(3)", ours_ckpt, 1, 1),
+                           Contender("STSU(1)", stsu_ckpt, past, future), settings.spacing_s, picture)
+    out = [case_record(c) for c in done]
+    atomic_write_text(record_path, json.dumps(out, indent=1) + "\n")
+    return out
 
 
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:
@@ -745,6 +778,24 @@ def _training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: di
     plt.close(fig)
 
 
+def failure_case_lines(cases: list[dict] | None) -> list[str]:
+    """The document's section with the picture of where Ours(3) trails STSU(1) most ([] before it is drawn)."""
+    if not cases:
+        return []
+    lines = ["", "## Where Ours(3) trails STSU(1) most (seed 0)", "",
+             "For each kind of road, the test sequence where Ours(3)'s M-F falls furthest below STSU(1)'s, and in it "
+             "the frame where it falls furthest (`lanegraph.experiments.failure_cases`): Ours(3) on the left, STSU(1) "
+             "on the right, each the camera image with the decided graph and its BEV plot with the ground truth in "
+             "grey. In %:", "",
+             "| road | sequence | sequence M-F: Ours(3) / STSU(1) | frame | frame M-F: Ours(3) / STSU(1) |",
+             "|---|---|---|---|---|"]
+    for c in cases:
+        (sa, sb), (fa, fb) = c["sequence_m_f"], c["frame_m_f"]
+        lines.append(f"| {c['layout']} | {c['sequence']} | {100 * sa:.1f} / {100 * sb:.1f} | {c['sample_id']} | "
+                     f"{100 * fa:.1f} / {100 * fb:.1f} |")
+    return lines + ["", f"![failures]({Path('img') / FAILURE_PICTURE})"]
+
+
 def shipped_check_lines(check: dict | None) -> list[str]:
     """The document's section on the shipped checkpoint against the benchmark's Ours ([] before it is measured)."""
     if not check:
@@ -857,6 +908,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                     f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS) + " |")
             lines.append("")
         lines.pop()
+    lines += failure_case_lines(result.get("failure_cases"))
     ablation = [(label, f" [{label}]") for label in [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
                 if f"Ours(3) [{label}]" in evals]
     if ablation:

@@ -97,7 +97,15 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
     assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
     assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000
-    assert re.findall(r"!\[(\w+)\]\((\S+)\)", text) == [("ablation", "img/ablation.png"), ("training", "img/paper-training.png")]
+    assert re.findall(r"!\[(\w+)\]\((\S+)\)", text) == [("failures", "img/paper-failures.png"), ("ablation", "img/ablation.png"),
+                                                        ("training", "img/paper-training.png")]
+    # Where Ours(3) trails STSU(1) most: one case per kind of road the test sequences have (one in a smoke run).
+    cases = json.loads((record / "failure-cases.json").read_text())
+    assert [c["sequence"] for c in cases] == list(out["evaluations"]["STSU(1)"]["per_sequence"])
+    assert cases[0]["sample_id"].startswith(cases[0]["sequence"] + "/")
+    assert (tmp_path / "docs" / "img" / "paper-failures.png").stat().st_size > 10_000
+    row = _table(text, "| road | sequence |")[0]
+    assert row[1] == cases[0]["sequence"] and row[3] == cases[0]["sample_id"]
     results = json.loads((record / "results.json").read_text())
     cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
     assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9
