@@ -255,9 +255,9 @@ def keep_progress(run: Path, saved: Path) -> None:
     """Copy a training in progress into the record (``saved``), to resume elsewhere: the last checkpoint
     with its optimizer state (the moments in bfloat16: :func:`compact_training_checkpoint`), the log and
     the time spent, and the best checkpoint so far without optimizer state, in float16 (it is only
-    evaluated). Replaces an earlier copy as a whole. The record is committed, and every committed file
+    evaluated), and the latest validation's the same way. Replaces an earlier copy as a whole. The record is committed, and every committed file
     stays in every clone's history: these keep a resumable state at about 44 MB instead of 70 MB for Ours."""
-    from lanegraph.models.checkpoint import compact_training_checkpoint, export_model_checkpoint
+    from lanegraph.models.checkpoint import compact_training_checkpoint, export_model_checkpoint, validated_checkpoints
 
     tmp = saved.with_name(saved.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -265,6 +265,9 @@ def keep_progress(run: Path, saved: Path) -> None:
     compact_training_checkpoint(run / "last.json", tmp / "last.json")
     for f in ("log.jsonl", "timing.json"):
         shutil.copy2(run / f, tmp / f)
+    # The latest validation's weights: the next validation, after the resume, pairs with it (plateau_check).
+    for v in validated_checkpoints(run)[-1:]:
+        export_model_checkpoint(v, tmp / v.name, dtype="float16")
     if (run / "best.json").exists():
         export_model_checkpoint(run / "best.json", tmp / "best.json", dtype="float16")
     shutil.rmtree(saved, ignore_errors=True)
@@ -758,8 +761,8 @@ def _training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: di
             right.plot(steps, [100 * v["M-F"] for v in val.values()], "o-" if "ablation" not in name else "^:",
                        color=color, label=name)
         check = (plateau or {}).get(name, {})
-        if "best" in check:
-            pair = [check["best"], check["last"]]
+        if "last" in check:
+            pair = [check["previous"], check["last"]]
             right.plot([c["step"] for c in pair], [100 * c["M-F"] for c in pair], "*--", color=color, markersize=11,
                        label=f"{name}, every val frame")
     left.set_xlabel("step")
@@ -937,8 +940,8 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
               "every model). A run has reached its plateau when its last two validations are within "
               f"{100 * PLATEAU_M_F:g} point of M-F. The validation's few frames per sequence make two scores of the "
               "same weights differ by about that much, so for the main runs the checkpoints of the last two "
-              "validations (the best and the last, where the best is the one before the last) are scored again on "
-              "every frame of the val sequences (`lanegraph.experiments.plateau_check`; stars in the picture), and "
+              "validations (`validated-STEP`; in run folders from before them, the best and the last where the best "
+              "is the one before the last) are scored again on every frame of the val sequences (`lanegraph.experiments.plateau_check`; stars in the picture), and "
               "that decides their plateau.", "",
               "| run | steps | samples | time | validation at the last step: M-F / Detect / C-F (%) | last two "
               "validations' M-F: change (points) | plateau | the same two on every val frame: M-F (%), change | "
@@ -957,8 +960,8 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         check = result.get("plateau_check", {}).get(name)
         if check is None:
             full, full_plateau = "–", "–"
-        elif "best" in check:
-            full = (f"step {check['best']['step']}: {100 * check['best']['M-F']:.2f} → step {check['last']['step']}: "
+        elif "last" in check:
+            full = (f"step {check['previous']['step']}: {100 * check['previous']['M-F']:.2f} → step {check['last']['step']}: "
                     f"{100 * check['last']['M-F']:.2f} ({100 * check['change']:+.2f})")
             full_plateau = "yes" if check["plateau"] else "**no**"
         else:

@@ -2,9 +2,9 @@
 
 The trainer validates on a few frames per validation sequence (cheap enough to do every ``val_every`` steps),
 and on so few frames two validations of the same weights can differ by about a point of M-F: too noisy to
-show "the last two validations are within 1 point" (the benchmark's plateau test). Once a run has finished,
-its run folder still holds two checkpoints — ``best`` (the highest validation M-F) and ``last`` — and when the
-best is the validation before the last, they are exactly the last two validations. Scoring both on all frames
+show "the last two validations are within 1 point" (the benchmark's plateau test). A run folder keeps the
+weights of its last two validations (``validated-STEP``; folders trained before that: ``best`` and ``last``,
+which are the last two validations when the best is the one before the last). Scoring both on all frames
 of the validation sequences (never the test's) decides the plateau test without that noise.
 """
 
@@ -13,6 +13,8 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+
+from lanegraph.models.checkpoint import validated_checkpoints
 
 # The plateau test: the last two validations within this much M-F (1 point).
 PLATEAU_M_F = 0.01
@@ -29,26 +31,32 @@ def plateau_check(run_dir: str | Path, seqs: list, progress: bool = False) -> di
     """Score a finished run's last two validation checkpoints on ``seqs`` (every frame), with the frames its
     validation used (its config's ``data.past`` / ``data.future``, ``data.eval_spacing_s`` apart).
 
-    Returns ``{"best": {"step", "M-F", "Detect", "C-F", "samples"}, "last": {...}, "change": last − best M-F,
-    "plateau": |change| ≤ PLATEAU_M_F, "eval_s"}``, or ``{"unavailable": why}`` when the run folder does not hold
-    the two checkpoints of its last two validations (gone, or the best is the last validation or an earlier one).
+    Returns ``{"previous": {"step", "M-F", "Detect", "C-F", "samples"}, "last": {...}, "change": last − previous
+    M-F, "plateau": |change| ≤ PLATEAU_M_F, "eval_s"}``, or ``{"unavailable": why}`` when the run folder does
+    not hold the checkpoints of its last two validations.
     """
     from lanegraph.inference.evaluate import evaluate_model
     from lanegraph.models.checkpoint import load_model
 
     run_dir = Path(run_dir)
-    paths = {which: run_dir / f"{which}.json" for which in ("best", "last")}
-    if not all(p.exists() for p in paths.values()) or not (run_dir / "log.jsonl").exists():
-        return {"unavailable": f"{run_dir} no longer holds the run's best and last checkpoints"}
+    if not (run_dir / "log.jsonl").exists():
+        return {"unavailable": f"{run_dir} no longer holds the run's checkpoints"}
+    validated = _validation_steps(run_dir / "log.jsonl")
+    kept = validated_checkpoints(run_dir)
+    if len(kept) >= 2:
+        paths = {"previous": kept[-2], "last": kept[-1]}
+    else:  # a run folder from before validated-STEP checkpoints
+        paths = {"previous": run_dir / "best.json", "last": run_dir / "last.json"}
+        if not all(p.exists() for p in paths.values()):
+            return {"unavailable": f"{run_dir} no longer holds the run's checkpoints"}
     meta = {which: json.loads(p.read_text(encoding="utf-8")) for which, p in paths.items()}
     steps = {which: int(m["metadata"]["step"]) for which, m in meta.items()}
-    validated = _validation_steps(run_dir / "log.jsonl")
-    if steps["best"] == steps["last"]:
-        return {"unavailable": f"its best validation is its last (step {steps['last']}), still rising at the end; "
-                               "the checkpoint of the validation before is not kept"}
-    if validated[-2:] != [steps["best"], steps["last"]]:
-        return {"unavailable": f"its best validation (step {steps['best']}) is not the one before its last "
-                               f"(validations at steps {', '.join(map(str, validated))}), whose checkpoint is not kept"}
+    if steps["previous"] == steps["last"]:
+        return {"unavailable": f"its best validation is its last (step {steps['last']}) and the checkpoint of the "
+                               "validation before is not kept"}
+    if validated[-2:] != [steps["previous"], steps["last"]]:
+        return {"unavailable": f"the checkpoints kept (steps {steps['previous']} and {steps['last']}) are not its last "
+                               f"two validations (steps {', '.join(map(str, validated))})"}
     data = meta["last"]["config"]["data"]
     out: dict = {"sequences": len(seqs), "past": data["past"], "future": data["future"]}
     t0 = time.time()
@@ -57,7 +65,7 @@ def plateau_check(run_dir: str | Path, seqs: list, progress: bool = False) -> di
         m, _ = evaluate_model(model, seqs, data["past"], data["future"], data["eval_spacing_s"], "model",
                               progress=progress)
         out[which] = {"step": steps[which], **{k: m[k] for k in ("M-F", "Detect", "C-F", "samples")}}
-    out["change"] = out["last"]["M-F"] - out["best"]["M-F"]
+    out["change"] = out["last"]["M-F"] - out["previous"]["M-F"]
     out["plateau"] = abs(out["change"]) <= PLATEAU_M_F
     out["eval_s"] = round(time.time() - t0, 1)
     return out

@@ -111,6 +111,26 @@ def _remove_leftovers(weights_path: Path, meta_path: Path) -> None:
                 stale.unlink()
 
 
+# A training run keeps the weights of its last two validations as VALIDATED + step ("validated-4500"): what
+# shows whether the run has reached its plateau (lanegraph.experiments.plateau_check), whichever was best.
+VALIDATED = "validated-"
+
+
+def validated_checkpoints(folder: str | os.PathLike) -> list[Path]:
+    """The ``validated-STEP.json`` checkpoints of a run folder, in the order of their steps."""
+    found = [(int(m.group(1)), p) for p in Path(folder).glob(f"{VALIDATED}*.json")
+             if (m := re.fullmatch(rf"{VALIDATED}(\d+)\.json", p.name))]
+    return [p for _, p in sorted(found)]
+
+
+def remove_checkpoint(path: str | os.PathLike) -> None:
+    """Delete a checkpoint pair: its JSON first (the pair's commit point: without it the weights are no
+    checkpoint), then its weights."""
+    weights_path, meta_path = _paths(path)
+    meta_path.unlink(missing_ok=True)
+    weights_path.unlink(missing_ok=True)
+
+
 def read_checkpoint(path: str | os.PathLike) -> tuple[dict, dict[str, torch.Tensor]]:
     """(meta, tensors) of a checkpoint, verified; any problem is one InputError naming the file."""
     from safetensors.torch import load

@@ -2,9 +2,9 @@
 
 Batches are drawn in a seeded, scene-grouped order (epoch e uses the permutation of (seed, e)),
 counted by samples consumed, so a resumed run sees exactly the batches an uninterrupted one would.
-Checkpoints (``last`` every ``checkpoint_every`` steps, ``best`` by validation M-F) hold the model,
-the optimizer state, the step and the torch RNG state; their ``best_M-F`` is null until a validation
-has run (the progress bar and ``lanegraph train``'s last line show no score before one either).
+Checkpoints: ``last`` every ``checkpoint_every`` steps holds the model, the optimizer state, the step and
+the torch RNG state; ``best`` (by validation M-F) and ``validated-STEP`` (the last two validations) hold
+the model alone. Their ``best_M-F`` is null until a validation has run (the progress bar and ``lanegraph train``'s last line show no score before one either).
 
 Under ``torchrun`` (``WORLD_SIZE`` > 1) the model is wrapped in DistributedDataParallel (NCCL on
 GPUs, gloo on CPUs); each of the W processes takes its ``batch_size`` share of a global batch of
@@ -40,7 +40,7 @@ from lanegraph.errors import InputError
 from lanegraph.inference.predict import predict_dataset
 from lanegraph.metrics.stsu import STSUMetrics
 from lanegraph.models.build import build_model
-from lanegraph.models.checkpoint import read_checkpoint, save_checkpoint
+from lanegraph.models.checkpoint import VALIDATED, read_checkpoint, remove_checkpoint, save_checkpoint, validated_checkpoints
 from lanegraph.training.losses import build_loss, weighted_total
 from lanegraph.training.run_lock import RunLock
 
@@ -304,6 +304,12 @@ class Trainer:
         save_checkpoint(self.out / name, self.model, self.cfg, {"step": self.step, "best_M-F": self.best, **(extra_meta or {})},
                         tensors)
 
+    def _keep_validated(self, val: dict) -> None:
+        """This validation's weights as ``validated-STEP``; of the earlier ones only the one before stays."""
+        self.save(f"{VALIDATED}{self.step}", {"val": val}, resumable=False)
+        for old in validated_checkpoints(self.out)[:-2]:
+            remove_checkpoint(old)
+
     def resume(self) -> bool:
         self._hold_lock()
         last = self.out / "last.json"
@@ -391,6 +397,7 @@ class Trainer:
                         if self.best is None or result["M-F"] > self.best:
                             self.best = result["M-F"]
                             self.save("best", {"val": val}, resumable=False)
+                        self._keep_validated(val)
                         bar.set_postfix(self.progress_postfix(stats["loss"]))
                     self._barrier()  # the others wait for process 0's validation
                 if self.step % cfg.checkpoint_every == 0 or self.step in (cfg.optim.steps, end):

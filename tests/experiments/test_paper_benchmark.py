@@ -279,6 +279,7 @@ def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder
 
     from lanegraph.config import load_config
     from lanegraph.experiments.paper_benchmark import keep_progress, restore_progress
+    from lanegraph.models.checkpoint import validated_checkpoints
     from lanegraph.training.trainer import Trainer
 
     overrides = [f"data.train={tiny_dataset}", f"data.val={tiny_dataset}", "data.val_limit=1", "model.image_width=160",
@@ -291,10 +292,12 @@ def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder
     (run / "timing.json").write_text(json.dumps({"train_s": 12.5, "step": 2}))
     keep_progress(run, saved)
     assert sorted(p.name for p in saved.iterdir()) == ["best.json", "best.safetensors", "last.json", "last.safetensors",
-                                                        "log.jsonl", "timing.json"]
-    with safe_open(saved / "best.safetensors", "pt") as f:  # the best checkpoint is kept without optimizer state
-        assert all(k.startswith("model/") for k in f.keys())
-        assert {f.get_tensor(k).dtype for k in f.keys() if f.get_tensor(k).is_floating_point()} == {torch.float16}
+                                                        "log.jsonl", "timing.json", "validated-2.json",
+                                                        "validated-2.safetensors"]
+    for name in ("best", "validated-2"):  # kept without optimizer state, in half precision: they are only evaluated
+        with safe_open(saved / f"{name}.safetensors", "pt") as f:
+            assert all(k.startswith("model/") for k in f.keys())
+            assert {f.get_tensor(k).dtype for k in f.keys() if f.get_tensor(k).is_floating_point()} == {torch.float16}
     with safe_open(saved / "last.safetensors", "pt") as f:  # moments in bfloat16, the model as it was
         dtypes = {k: f.get_tensor(k).dtype for k in f.keys()}
     assert {d for k, d in dtypes.items() if k.endswith(("/exp_avg", "/exp_avg_sq"))} == {torch.bfloat16}
@@ -307,6 +310,8 @@ def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder
     assert json.loads((fresh / "timing.json").read_text())["train_s"] == 12.5
     assert {v.dtype for st in again.opt.state.values() for k, v in st.items() if k != "step"} == {torch.float32}
     again.run(progress=False)
+    # The validation before the interruption and the one after it: the pair the plateau check scores.
+    assert [p.name for p in validated_checkpoints(fresh)] == ["validated-2.json", "validated-4.json"]
     # The uninterrupted run (a Trainer of its own: building one seeds torch's generator): the moments'
     # rounding changes the weights only a little.
     straight = Trainer(load_config(None, overrides), tmp_path / "straight")

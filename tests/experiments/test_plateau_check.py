@@ -5,6 +5,7 @@ import pytest
 from lanegraph.config import load_config
 from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, open_sequences
 from lanegraph.experiments.plateau_check import plateau_check
+from lanegraph.models.checkpoint import remove_checkpoint, validated_checkpoints
 from lanegraph.training.trainer import Trainer
 
 
@@ -27,20 +28,26 @@ def val_sequences(tiny_dataset):
 def test_the_last_two_validations_are_scored_again_on_every_frame_with_the_validation_window(tiny_dataset, tmp_path,
                                                                                              val_sequences):
     run = _train(tiny_dataset, tmp_path / "run", steps=2, val_every=1, lr="1e-12")
-    assert json.loads((run / "best.json").read_text())["metadata"]["step"] == 1  # step 2 scores the same: not better
     check = plateau_check(run, val_sequences)
-    assert (check["best"]["step"], check["last"]["step"]) == (1, 2)
+    assert (check["previous"]["step"], check["last"]["step"]) == (1, 2)
     assert (check["past"], check["future"], check["sequences"]) == (1, 1, 1)
     labelled = len(LaneGraphDataset(val_sequences, FrameSampling(1, 1, spacing_s=2.0)))  # every labelled frame
-    assert check["best"]["samples"] == check["last"]["samples"] == labelled > 1
-    assert check["change"] == check["last"]["M-F"] - check["best"]["M-F"] == 0.0 and check["plateau"] is True
+    assert check["previous"]["samples"] == check["last"]["samples"] == labelled > 1
+    assert check["change"] == check["last"]["M-F"] - check["previous"]["M-F"] == 0.0 and check["plateau"] is True
     assert check["eval_s"] > 0
+    # A run folder from before validated-STEP checkpoints: its best and last, where the best is the one before.
+    assert json.loads((run / "best.json").read_text())["metadata"]["step"] == 1  # step 2 scores the same: not better
+    for path in validated_checkpoints(run):
+        remove_checkpoint(path)
+    older = plateau_check(run, val_sequences)
+    assert (older["previous"]["step"], older["last"]["step"]) == (1, 2) and older["change"] == check["change"]
 
 
 def test_a_run_without_the_checkpoints_of_its_last_two_validations_says_why_it_is_not_measured(tiny_dataset, tmp_path,
                                                                                               val_sequences):
     once = _train(tiny_dataset, tmp_path / "once", steps=2, val_every=100)  # validated at its end only
+    assert [p.name for p in validated_checkpoints(once)] == ["validated-2.json"]
     assert "its best validation is its last (step 2)" in plateau_check(once, val_sequences)["unavailable"]
     (once / "best.json").unlink()
-    assert "no longer holds the run's best and last checkpoints" in plateau_check(once, val_sequences)["unavailable"]
+    assert "no longer holds the run's checkpoints" in plateau_check(once, val_sequences)["unavailable"]
     assert "no longer holds" in plateau_check(tmp_path / "gone", val_sequences)["unavailable"]

@@ -5,7 +5,7 @@ import torch
 
 from lanegraph.config import load_config
 from lanegraph.errors import InputError
-from lanegraph.models.checkpoint import read_checkpoint
+from lanegraph.models.checkpoint import read_checkpoint, validated_checkpoints
 from lanegraph.training.trainer import Trainer
 
 
@@ -50,6 +50,25 @@ def test_a_stopped_and_resumed_run_continues_the_same_loss_curve(data, tmp_path)
     assert any("val" in r for r in log)
 
 
+def test_the_weights_of_the_last_two_validations_are_kept_and_older_ones_removed(data, tmp_path):
+    overrides = _overrides(data, steps=3, checkpoint_every=1)
+    trainer = Trainer(load_config(None, [o for o in overrides if not o.startswith("val_every=")] + ["val_every=1"]),
+                      tmp_path / "run")
+    trainer.run(progress=False)
+    kept = validated_checkpoints(tmp_path / "run")
+    assert [p.name for p in kept] == ["validated-2.json", "validated-3.json"]
+    assert not list((tmp_path / "run").glob("validated-1.*"))  # both files of the oldest gone
+    log = [json.loads(l) for l in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    scores = {r["step"]: r["val"] for r in log if "val" in r}
+    for path in kept:
+        meta, tensors = read_checkpoint(path)
+        assert meta["metadata"]["val"] == scores[meta["metadata"]["step"]]  # each the weights of its validation
+        assert all(k.startswith("model/") for k in tensors)
+    _, last = read_checkpoint(tmp_path / "run" / "last.json")
+    _, at_3 = read_checkpoint(kept[-1])
+    assert all(torch.equal(at_3[k], last[k]) for k in at_3)
+
+
 def test_only_the_last_checkpoint_carries_what_resuming_needs(data, tmp_path):
     """"last" keeps the optimizer moments and the RNG state; "best" (evaluation, init_from) keeps the weights
     alone, so it is the smaller file, and its weights are the model's."""
@@ -87,7 +106,7 @@ def test_training_killed_with_sigkill_at_random_moments_resumes_to_the_uninterru
     import sys
     import time
 
-    from lanegraph.models.checkpoint import read_checkpoint
+    from lanegraph.models.checkpoint import read_checkpoint, validated_checkpoints
 
     steps, every = 12, 2
     env = {**os.environ, "OMP_NUM_THREADS": "1"}  # both runs with the same threads: the same float sums
@@ -180,7 +199,7 @@ def test_eval_command_scores_a_checkpoint(data, tmp_path):
 
 
 def _weights(run_dir):
-    from lanegraph.models.checkpoint import read_checkpoint
+    from lanegraph.models.checkpoint import read_checkpoint, validated_checkpoints
 
     _, tensors = read_checkpoint(run_dir / "last.json")
     return {k: v for k, v in tensors.items() if k.startswith("model/")}
@@ -352,7 +371,7 @@ def test_no_best_score_is_shown_or_saved_before_the_first_validation(data, tmp_p
     """Before a validation there is no best M-F: no -1.0 (or other placeholder) in the progress bar, the
     checkpoint or train's last line; after one, the bar and the line show the real score."""
     from lanegraph.cli import main
-    from lanegraph.models.checkpoint import read_checkpoint
+    from lanegraph.models.checkpoint import read_checkpoint, validated_checkpoints
 
     run = tmp_path / "run"
     trainer = Trainer(_cfg(data, steps=4, checkpoint_every=1), run)
