@@ -254,9 +254,9 @@ def _same_config(entry: dict, wanted: dict, source: Path, name: str, remedy: str
 def keep_progress(run: Path, saved: Path) -> None:
     """Copy a training in progress into the record (``saved``), to resume elsewhere: the last checkpoint
     with its optimizer state (the moments in bfloat16: :func:`compact_training_checkpoint`), the log and
-    the time spent, and the best checkpoint so far without optimizer state, in float16 (it is only
-    evaluated), and the latest validation's the same way. Replaces an earlier copy as a whole. The record is committed, and every committed file
-    stays in every clone's history: these keep a resumable state at about 44 MB instead of 70 MB for Ours."""
+    the time spent, and the best checkpoint and the latest validation's without optimizer state, in float16
+    (they are only evaluated). Replaces an earlier copy as a whole. The record is committed, and every committed
+    file stays in every clone's history: these keep a resumable state at about 44 MB instead of 70 MB for Ours."""
     from lanegraph.models.checkpoint import compact_training_checkpoint, export_model_checkpoint, validated_checkpoints
 
     tmp = saved.with_name(saved.name + ".partial")
@@ -374,18 +374,18 @@ FAILURE_CASES, FAILURE_PICTURE = "failure-cases.json", "paper-failures.png"  # w
 _SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
 
 
-def _shipped_check(checkpoint: str, record: Path, settings: PaperSettings, progress: bool) -> dict:
+def _shipped_check(checkpoint: str, record: Path, val_sequences, settings: PaperSettings, progress: bool) -> dict:
     """The benchmark's Ours and the shipped checkpoint on ``synthetic:val`` (all 50 sequences; one in a smoke
     run) with one frame and three → {"benchmark"/"shipped": {"Ours(1)"/"Ours(3)": metrics}, "beats": bool,
-    "eval_s"}, kept in the record's :data:`SHIPPED_CHECK` and read back from there."""
-    from lanegraph.data.synthetic_splits import benchmark_sequences
+    "eval_s"}, kept in the record's :data:`SHIPPED_CHECK` and read back from there. ``val_sequences()`` gives
+    the val frames (rendered once for every check of the run)."""
     from lanegraph.shipped import shipped_checkpoint
 
     path = record / SHIPPED_CHECK
     if path.exists():
         return json.loads(path.read_text(encoding="utf-8"))
     print("bench paper: the benchmark's Ours against the shipped checkpoint on synthetic:val", file=sys.stderr)
-    seqs = cached_sequences(benchmark_sequences("val", 1 if settings.smoke else 50), max_frames=None)
+    seqs = val_sequences()
     t0, spent, out = time.time(), 0.0, {"split": "val", "sequences": len(seqs)}
     for who, ckpt in (("benchmark", checkpoint), ("shipped", str(shipped_checkpoint()))):
         grid = _evaluate_grid(ckpt, seqs, 1, 1, settings.spacing_s, progress, corners=True,
@@ -427,7 +427,12 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
     plateau_path = record / PLATEAU_CHECK
     plateau = json.loads(plateau_path.read_text()) if plateau_path.exists() else {}
-    val_seqs = None  # every val frame, for the plateau check, rendered on first need
+    val_seqs = []  # every val frame, for the plateau and shipped checks, rendered on first need
+
+    def val_sequences() -> list:
+        if not val_seqs:
+            val_seqs.extend(cached_sequences(benchmark_sequences("val", 1 if settings.smoke else 50), max_frames=None))
+        return val_seqs
     trained, shipped = {}, None
     for run in RUNS:
         trained[run.name] = _train(run, configs, out, record, settings, progress)
@@ -467,11 +472,10 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
         if run.group == "main" and run.name not in plateau:
             print(f"bench paper: {run.name}: its last two validations on every synthetic:val frame", file=sys.stderr)
-            val_seqs = val_seqs or cached_sequences(benchmark_sequences("val", 1 if settings.smoke else 50), max_frames=None)
-            plateau[run.name] = plateau_check(out / run.name, val_seqs, progress)
+            plateau[run.name] = plateau_check(out / run.name, val_sequences(), progress)
             atomic_write_text(plateau_path, json.dumps(plateau, indent=1) + "\n")
         if run.name == SHIPPED_RIVAL:
-            shipped = _shipped_check(checkpoint, record, settings, progress)
+            shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
     seconds = stage_seconds(trained, evals, speed, shipped, plateau)
     evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
     for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
@@ -485,8 +489,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "road_kinds": road_kinds(settings.eval_split, limit)}
     _ablation_plot(evals, plot)
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
-    result["failure_cases"] = _failure_cases(trained, evals, result["road_kinds"], settings, seqs, record / FAILURE_CASES,
-                                             Path(plot).with_name(FAILURE_PICTURE))
+    result["failure_cases"] = _failure_cases(trained, evals, result["road_kinds"], settings, limit, seqs,
+                                             record / FAILURE_CASES, Path(plot).with_name(FAILURE_PICTURE))
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
@@ -494,7 +498,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     return result
 
 
-def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSettings, seqs: list | None,
+def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSettings, limit: int, seqs: list | None,
                    record_path: Path, picture: Path) -> list[dict] | None:
     """Seed 0's Ours(3) against STSU(1): for each kind of road, the test sequence and frame where Ours trails
     most (:mod:`lanegraph.experiments.failure_cases`), drawn into ``picture`` and kept in ``record_path``;
@@ -511,7 +515,6 @@ def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSetti
     cases = worst_sequences(_sequence_m_f(ours), _sequence_m_f(stsu), kinds)
     wanted = {c.sequence for c in cases}
     if seqs is None:  # nothing evaluated in this invocation: render only the sequences drawn
-        limit = 1 if settings.smoke else settings.eval_limit
         seqs = cached_sequences([q for q in benchmark_sequences(settings.eval_split, limit) if q.name in wanted],
                                 max_frames=None)
     print("bench paper: drawing where Ours(3) trails STSU(1) most", file=sys.stderr)
