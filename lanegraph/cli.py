@@ -616,7 +616,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "world_from_cam_ground) and OUT/pictures/*.png (the graph in the camera image beside its BEV plot).")
     pr.add_argument("--checkpoint", required=True, help="checkpoint (NAME.json / NAME.safetensors)")
     pr.add_argument("--input", help="dataset, sequence or image folder, or synthetic:<split>")
-    pr.add_argument("--video", help="an MP4 (or other video OpenCV reads) or a folder of frames; needs --poses, --camera")
+    pr.add_argument("--video", help="an MP4 (or other video PyAV, or else OpenCV, reads) or a folder of frames; needs "
+                    "--poses, --camera")
     _video_input_arguments(pr)
     pr.add_argument("--no-overlay", action="store_true", help="--video: no overlay video")
     pr.add_argument("--out", required=True, help="output folder")
