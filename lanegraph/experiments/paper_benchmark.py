@@ -371,6 +371,7 @@ def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_
 SHIPPED_RIVAL, SHIPPED_CHECK = "ours", "shipped-check.json"
 PLATEAU_CHECK = "plateau-check.json"  # the main runs' last two validations on every val frame (plateau_check)
 FAILURE_CASES, FAILURE_PICTURE = "failure-cases.json", "paper-failures.png"  # where Ours(3) trails STSU(1) most
+EDGE_OUTCOMES = "edge-outcomes.json"  # what each method's predicted edges are (edge_outcomes)
 _SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
 
 
@@ -476,21 +477,23 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             atomic_write_text(plateau_path, json.dumps(plateau, indent=1) + "\n")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
-    seconds = stage_seconds(trained, evals, speed, shipped, plateau)
+    every_eval = evals  # with the grids' own entries, whose times stage_seconds counts
     evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
     for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
         evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
+    kinds = road_kinds(settings.eval_split, limit)
+    _ablation_plot(evals, plot)
+    _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
+    failures = _failure_cases(trained, evals, kinds, settings, limit, seqs, record / FAILURE_CASES,
+                              Path(plot).with_name(FAILURE_PICTURE))
+    edges = _edge_outcomes(trained, settings, limit, seqs, record / EDGE_OUTCOMES, progress)
+    seconds = stage_seconds(trained, every_eval, speed, shipped, plateau, later=[failures, *edges.values()])
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
-              "plateau_check": plateau,
-              "road_kinds": road_kinds(settings.eval_split, limit)}
-    _ablation_plot(evals, plot)
-    _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
-    result["failure_cases"] = _failure_cases(trained, evals, result["road_kinds"], settings, limit, seqs,
-                                             record / FAILURE_CASES, Path(plot).with_name(FAILURE_PICTURE))
+              "plateau_check": plateau, "road_kinds": kinds, "failure_cases": failures, "edge_outcomes": edges}
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
@@ -499,10 +502,11 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
 
 
 def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSettings, limit: int, seqs: list | None,
-                   record_path: Path, picture: Path) -> list[dict] | None:
+                   record_path: Path, picture: Path) -> dict | None:
     """Seed 0's Ours(3) against STSU(1): for each kind of road, the test sequence and frame where Ours trails
-    most (:mod:`lanegraph.experiments.failure_cases`), drawn into ``picture`` and kept in ``record_path``;
-    read back while both exist. None before both models are trained and evaluated."""
+    most (:mod:`lanegraph.experiments.failure_cases`), drawn into ``picture`` and kept in ``record_path``
+    (``cases``, and ``eval_s`` the seconds it took); read back while both exist. None before both models are
+    trained and evaluated."""
     from lanegraph.data.synthetic_splits import benchmark_sequences
     from lanegraph.experiments.failure_cases import Contender, case_record, failure_picture, worst_sequences
 
@@ -518,13 +522,44 @@ def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSetti
         seqs = cached_sequences([q for q in benchmark_sequences(settings.eval_split, limit) if q.name in wanted],
                                 max_frames=None)
     print("bench paper: drawing where Ours(3) trails STSU(1) most", file=sys.stderr)
+    t0 = time.time()
     past, future, _ = _STSU_EVALS["STSU(1)"]
     # Ours(3) is the grid's cell (p1,f1): one past and one future frame.
     done = failure_picture(cases, {q.name: q for q in seqs if q.name in wanted}, Contender("Ours(3)", ours_ckpt, 1, 1),
                            Contender("STSU(1)", stsu_ckpt, past, future), settings.spacing_s, picture)
-    out = [case_record(c) for c in done]
+    out = {"cases": [case_record(c) for c in done], "eval_s": round(time.time() - t0, 1)}
     atomic_write_text(record_path, json.dumps(out, indent=1) + "\n")
     return out
+
+
+# The methods whose predicted edges the document sorts by outcome (lanegraph.experiments.edge_outcomes): the
+# label, the run it comes from and its window; each with the second seed too where it has one.
+EDGE_OUTCOME_METHODS = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("stsu", 1, 1, "postmerge"),
+                        "STETR(3)": ("stetr", 1, 1, "model"), "Ours(3)": ("ours", 1, 1, "model")}
+
+
+def _edge_outcomes(trained: dict, settings: PaperSettings, limit: int, seqs: list | None, record_path: Path,
+                   progress: bool) -> dict[str, dict]:
+    """Each method of :data:`EDGE_OUTCOME_METHODS` (and its seed-1 run's) predicted edges sorted by outcome on
+    evenly spaced frames of every test sequence, kept in ``record_path`` as they come and read back; a method
+    whose run is not trained yet, or whose weights are gone, is left out."""
+    from lanegraph.data.synthetic_splits import benchmark_sequences
+    from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE, edge_outcomes
+    from lanegraph.experiments.failure_cases import Contender
+
+    done = json.loads(record_path.read_text(encoding="utf-8")) if record_path.exists() else {}
+    for label, (run, past, future, method) in EDGE_OUTCOME_METHODS.items():
+        for k, suffix in enumerate(SEED_SUFFIXES):
+            name = run + (f"-seed{k}" if k else "")
+            checkpoint = trained.get(name, {}).get("checkpoint")
+            if label + suffix in done or checkpoint is None:
+                continue
+            seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
+            print(f"bench paper: the predicted edges of {label + suffix}, by outcome", file=sys.stderr)
+            done[label + suffix] = edge_outcomes(Contender(label, checkpoint, past, future, method), seqs,
+                                                 settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
+            atomic_write_text(record_path, json.dumps(done, indent=1) + "\n")
+    return done
 
 
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:
@@ -559,17 +594,18 @@ def hand_written_part(text: str) -> str:
 
 
 def stage_seconds(trained: dict, evals: dict, speed: dict, shipped: dict | None = None,
-                  plateau: dict | None = None) -> dict:
+                  plateau: dict | None = None, later: list[dict | None] = ()) -> dict:
     """Time spent per stage, summed over every invocation (work lost to an interruption and redone is
     counted once; an evaluation made again for a measure added later, twice): training (validation
-    included), evaluation (rendering the test frames included; the shipped and plateau checks' on val too),
-    speed."""
+    included), evaluation (rendering the test frames included; the shipped and plateau checks' on val too,
+    and the ``eval_s`` of each stage in ``later``: the failure picture, the edge outcomes), speed."""
     train = sum(t["train_s"] for t in trained.values())
     # A grid's cells share its one pass: its time is on the "Ours(grid)…" entry (older records: on each cell).
     grids = {e["eval_s_all_nine"] for k, e in evals.items() if k.startswith("Ours(p") and "eval_s_all_nine" in e}
     evaluate = sum(e.get("eval_s", 0.0) + e.get("eval_s_replaced", 0.0) for k, e in evals.items()
                    if not k.startswith("Ours(p")) + sum(grids) + (shipped or {}).get("eval_s", 0.0)
     evaluate += sum(c.get("eval_s", 0.0) for c in (plateau or {}).values())
+    evaluate += sum(x.get("eval_s", 0.0) for x in later if x)
     bench = sum(v["bench_s"] for v in speed.values())
     return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
             "total": round(train + evaluate + bench, 1)}
@@ -784,8 +820,9 @@ def _training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: di
     plt.close(fig)
 
 
-def failure_case_lines(cases: list[dict] | None) -> list[str]:
+def failure_case_lines(failures: dict | None) -> list[str]:
     """The document's section with the picture of where Ours(3) trails STSU(1) most ([] before it is drawn)."""
+    cases = (failures or {}).get("cases")
     if not cases:
         return []
     lines = ["", "## Where Ours(3) trails STSU(1) most (seed 0)", "",
@@ -800,6 +837,32 @@ def failure_case_lines(cases: list[dict] | None) -> list[str]:
         lines.append(f"| {c['layout']} | {c['sequence']} | {100 * sa:.1f} / {100 * sb:.1f} | {c['sample_id']} | "
                      f"{100 * fa:.1f} / {100 * fb:.1f} |")
     return lines + ["", f"![failures]({Path('img') / FAILURE_PICTURE})"]
+
+
+def edge_outcome_lines(outcomes: dict[str, dict] | None) -> list[str]:
+    """The document's section sorting each method's predicted edges by what C-F (edges) makes of them ([]
+    before any is tallied)."""
+    from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE, outcome_shares
+
+    if not outcomes:
+        return []
+    lines = ["", "## What the predicted edges are", "",
+             "Every distinct predicted edge (probability > 0.4) between kept predictions, by what C-F (edges) makes of "
+             f"it (docs/metrics.md), on {FRAMES_PER_SEQUENCE} evenly spaced frames of each test sequence "
+             "(`lanegraph.experiments.edge_outcomes`): it **finds** a ground-truth edge, runs along one the wrong way "
+             "(**reversed**), joins two lanes with **no edge** between them, or has **an end on no lane** (further "
+             "than the 2.5 m gate from every lane); the last three are its false positives. Edges inside one lane "
+             "(duplicates, or pieces of one lane) are ignored. The last column is the share of kept predictions "
+             "within the gate of some lane: a prediction outside it makes every edge it has a false positive. "
+             "Outcomes in % of the edges scored:", "",
+             "| method | samples | edges scored | found | reversed | no edge | an end on no lane | inside one lane "
+             "(ignored; a count) | kept predictions on a lane (% of kept) |", "|---|---|---|---|---|---|---|---|---|"]
+    for label, c in outcomes.items():
+        share = outcome_shares(c)
+        lines.append(f"| {label} | {c['samples']} | {c['predicted'] - c['inside']} | " + " | ".join(
+            f"{100 * share[k]:.1f}" for k in ("found", "reversed", "unconnected", "unassigned_end"))
+            + f" | {c['inside']} | {100 * share['on a lane']:.1f} |")
+    return lines
 
 
 def shipped_check_lines(check: dict | None) -> list[str]:
@@ -915,6 +978,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
             lines.append("")
         lines.pop()
     lines += failure_case_lines(result.get("failure_cases"))
+    lines += edge_outcome_lines(result.get("edge_outcomes"))
     ablation = [(label, f" [{label}]") for label in [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
                 if f"Ours(3) [{label}]" in evals]
     if ablation:

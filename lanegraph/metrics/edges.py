@@ -41,6 +41,8 @@ every run of a chain a candidate), like a sample above the lane limit (docs/metr
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import numpy as np
 
 from lanegraph.errors import InputError
@@ -138,6 +140,34 @@ def _runs(group: list[int], ring: bool) -> list[list[int]]:
     return [[group[(i + k) % n] for k in range(length)] for length in range(2, n) for i in range(n)] + [group]
 
 
+@dataclass
+class EdgeOutcomes:
+    """Counts of what became of predicted edges under C-F (edges)'s rules (:meth:`EdgeMetrics.outcomes`);
+    ``+`` adds two sample sets' counts. Every distinct predicted edge between kept predictions is one of:
+    ``found`` (it joins two lanes along a ground-truth super-edge), ``reversed`` (the super-edge runs the
+    other way), ``unconnected`` (both ends on lanes, no edge between them), ``unassigned_end`` (an end on
+    no lane: further than the gate from all) or ``inside`` (both ends on one super-lane: ignored)."""
+
+    samples: int = 0
+    kept: int = 0  # kept predictions
+    kept_assigned: int = 0  # … within the gate of some lane
+    gt_edges: int = 0  # ground-truth super-edges
+    predicted: int = 0  # distinct predicted edges between kept predictions
+    found: int = 0
+    found_distinct: int = 0  # super-edges found (TP): several predicted edges may find one
+    reversed: int = 0
+    unconnected: int = 0
+    unassigned_end: int = 0
+    inside: int = 0
+
+    def __add__(self, other: EdgeOutcomes) -> EdgeOutcomes:
+        return EdgeOutcomes(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)})
+
+    @property
+    def false_positives(self) -> int:
+        return self.unassigned_end + self.unconnected + self.reversed
+
+
 class EdgeMetrics:
     """Accumulate :meth:`update` over samples, then :meth:`compute` (or sum :meth:`counters`)."""
 
@@ -190,6 +220,17 @@ class EdgeMetrics:
             where[rows][ok] = owner[ok]
         return kept, where, groups, s_codes
 
+    def _predicted_edges(self, pred: LaneGraph, kept: np.ndarray, where: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The super-lanes (or −1) of both ends of every distinct predicted edge between kept predictions
+        (step 1 of the definition): (from (E,), to (E,))."""
+        pos = np.full(len(pred), -1)
+        pos[kept] = np.arange(len(kept))
+        a, b = pred.edges[:, 0], pred.edges[:, 1]
+        use = (a != b) & (pred.edge_scores > self.assoc_thresh) & (pos[a] >= 0) & (pos[b] >= 0)
+        n = max(len(kept), 1)
+        pairs = np.unique(pos[a[use]] * n + pos[b[use]])  # distinct (i, j): an edge listed twice is one
+        return where[pairs // n], where[pairs % n]
+
     def update(self, pred: LaneGraph, gt: LaneGraph,
                distances: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres).
@@ -198,12 +239,7 @@ class EdgeMetrics:
         kept, where, groups, s_codes = self._assign(pred, gt, distances)
         self.samples += 1
         n_s = max(len(groups), 1)
-        pos = np.full(len(pred), -1)
-        pos[kept] = np.arange(len(kept))
-        a, b = pred.edges[:, 0], pred.edges[:, 1]
-        use = (a != b) & (pred.edge_scores > self.assoc_thresh) & (pos[a] >= 0) & (pos[b] >= 0)
-        pairs = np.unique(pos[a[use]] * max(len(kept), 1) + pos[b[use]])  # distinct (i, j): an edge listed twice is one
-        sa, sb = where[pairs // max(len(kept), 1)], where[pairs % max(len(kept), 1)]
+        sa, sb = self._predicted_edges(pred, kept, where)
         both = (sa >= 0) & (sb >= 0)
         inside = both & (sa == sb)  # a link inside one super-lane: duplicates or pieces of one lane, ignored
         code = sa * n_s + sb
@@ -212,6 +248,24 @@ class EdgeMetrics:
         self.fp += int((~inside & ~hit).sum())
         self.tp += len(found)
         self.fn += len(s_codes) - len(found)
+
+    def outcomes(self, pred: LaneGraph, gt: LaneGraph) -> EdgeOutcomes:
+        """What became of each predicted edge of one sample (and of each kept prediction), by the rules
+        :meth:`update` counts with: its ``fp`` is ``unassigned_end + unconnected + reversed``, its ``tp``
+        is ``found_distinct``."""
+        kept, where, groups, s_codes = self._assign(pred, gt)
+        n_s = max(len(groups), 1)
+        sa, sb = self._predicted_edges(pred, kept, where)
+        both = (sa >= 0) & (sb >= 0)
+        inside = both & (sa == sb)
+        code, back = sa * n_s + sb, sb * n_s + sa
+        hit = both & ~inside & np.isin(code, s_codes)
+        reversed_ = both & ~inside & ~hit & np.isin(back, s_codes)
+        return EdgeOutcomes(samples=1, kept=len(kept), kept_assigned=int((where >= 0).sum()),
+                            gt_edges=len(s_codes), predicted=len(sa), found=int(hit.sum()),
+                            found_distinct=len(np.unique(code[hit])), reversed=int(reversed_.sum()),
+                            unconnected=int((both & ~inside & ~hit & ~reversed_).sum()),
+                            unassigned_end=int((~both).sum()), inside=int(inside.sum()))
 
     def counters(self) -> list[float]:
         """(tp, fp, fn, samples): the counters of several sample sets add up to those of their union, and

@@ -6,6 +6,8 @@ import shutil
 import subprocess
 import sys
 
+from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE
+
 
 def _table(text: str, header: str) -> list[list[str]]:
     """The rows (cells, stripped) of the Markdown table whose header line starts with ``header``."""
@@ -100,12 +102,22 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert re.findall(r"!\[(\w+)\]\((\S+)\)", text) == [("failures", "img/paper-failures.png"), ("ablation", "img/ablation.png"),
                                                         ("training", "img/paper-training.png")]
     # Where Ours(3) trails STSU(1) most: one case per kind of road the test sequences have (one in a smoke run).
-    cases = json.loads((record / "failure-cases.json").read_text())
+    failures = json.loads((record / "failure-cases.json").read_text())
+    cases = failures["cases"]
     assert [c["sequence"] for c in cases] == list(out["evaluations"]["STSU(1)"]["per_sequence"])
     assert cases[0]["sample_id"].startswith(cases[0]["sequence"] + "/")
     assert (tmp_path / "docs" / "img" / "paper-failures.png").stat().st_size > 10_000
     row = _table(text, "| road | sequence |")[0]
     assert row[1] == cases[0]["sequence"] and row[3] == cases[0]["sample_id"]
+    # What each method's predicted edges are: every method and the second seed's, on the frames tallied.
+    edges = json.loads((record / "edge-outcomes.json").read_text())
+    assert list(edges) == ["STSU(1)", "STSU(1) seed 1", "PostMerge(3)", "PostMerge(3) seed 1", "STETR(3)", "Ours(3)",
+                           "Ours(3) seed 1"]
+    assert all(e["samples"] == min(FRAMES_PER_SEQUENCE, out["evaluations"]["STSU(1)"]["samples"]) for e in edges.values())
+    rows = {r[0]: r for r in _table(text, "| method | samples | edges scored |")}
+    assert list(rows) == list(edges) and rows["Ours(3)"][2] == str(edges["Ours(3)"]["predicted"] - edges["Ours(3)"]["inside"])
+    # Every stage's time is in the total, the drawing and the edge tally included.
+    assert sec["evaluate"] >= failures["eval_s"] + sum(e["eval_s"] for e in edges.values()) > 0
     results = json.loads((record / "results.json").read_text())
     cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
     assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9

@@ -6,7 +6,7 @@ import pytest
 from lanegraph.errors import InputError
 from lanegraph.experiments.speed import random_lane_graphs
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.edges import EdgeMetrics, summarize_edge_counters, super_lanes
+from lanegraph.metrics.edges import EdgeMetrics, EdgeOutcomes, summarize_edge_counters, super_lanes
 from lanegraph.metrics.stsu import STSUMetrics
 
 
@@ -149,6 +149,34 @@ def test_counters_add_up():
     assert union.compute()["tp"] > 0 and union.compute()["fp"] > 0 and union.compute()["fn"] > 0  # a real mix
     with pytest.raises(ValueError, match="counters"):
         summarize_edge_counters([1.0, 2.0])
+
+
+def test_outcomes_name_what_each_predicted_edge_is():
+    # The junction found (A → B, A → C, and A → B again from a duplicate of A), reversed (B → A), between
+    # lanes with no edge (B → C), to a lane 15 m aside (A → X), and inside one lane (A → its duplicate).
+    cp = np.concatenate([JUNCTION.control_points, [lane(15, 5, 15, 40)], JUNCTION.control_points[:1] + [0.3, 0.0]])
+    edges = [[0, 1], [0, 2], [4, 1], [1, 0], [1, 2], [0, 3], [0, 4], [0, 1]]  # the last one listed twice
+    o = EdgeMetrics().outcomes(pred(cp, edges), JUNCTION)
+    assert o == EdgeOutcomes(samples=1, kept=5, kept_assigned=4, gt_edges=2, predicted=7, found=3, found_distinct=2,
+                             reversed=1, unconnected=1, unassigned_end=1, inside=1)
+    assert o.false_positives == 3
+    r = edges_of((pred(cp, edges), JUNCTION))
+    assert (r["tp"], r["fp"]) == (o.found_distinct, o.false_positives)
+
+
+def test_outcomes_agree_with_the_counters_and_add_up():
+    gts, preds = random_lane_graphs(8, lanes=6, seed=11)
+    m, total = EdgeMetrics(assoc_thresh=0.2), EdgeOutcomes()
+    for g, p in zip(gts, preds):
+        m.update(p, g)
+        total = total + m.outcomes(p, g)
+    r = m.compute()
+    assert (total.samples, total.found_distinct, total.false_positives, total.gt_edges - total.found_distinct) == \
+        (r["samples"], r["tp"], r["fp"], r["fn"])
+    assert total.predicted == total.found + total.reversed + total.unconnected + total.unassigned_end + total.inside
+    assert total.found and total.reversed and total.unconnected and total.inside  # a real mix
+    # No lanes either side: nothing kept, nothing predicted.
+    assert m.outcomes(LaneGraph.empty(), LaneGraph.empty()) == EdgeOutcomes(samples=1)
 
 
 def test_self_pairs_and_sub_threshold_scores_never_count():
