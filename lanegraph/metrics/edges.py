@@ -236,28 +236,21 @@ class EdgeMetrics:
         """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres).
         ``distances``: this sample's :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the
         caller formed them already (else formed here)."""
-        kept, where, groups, s_codes = self._assign(pred, gt, distances)
+        o = self.outcomes(pred, gt, distances)
         self.samples += 1
+        self.tp += o.found_distinct
+        self.fp += o.false_positives
+        self.fn += o.gt_edges - o.found_distinct
+
+    def outcomes(self, pred: LaneGraph, gt: LaneGraph,
+                 distances: tuple[np.ndarray, np.ndarray] | None = None) -> EdgeOutcomes:
+        """What became of each predicted edge of one sample (and of each kept prediction): what
+        :meth:`update` counts (TP ``found_distinct``, FP ``false_positives``), by outcome."""
+        kept, where, groups, s_codes = self._assign(pred, gt, distances)
         n_s = max(len(groups), 1)
         sa, sb = self._predicted_edges(pred, kept, where)
         both = (sa >= 0) & (sb >= 0)
         inside = both & (sa == sb)  # a link inside one super-lane: duplicates or pieces of one lane, ignored
-        code = sa * n_s + sb
-        hit = both & ~inside & np.isin(code, s_codes)
-        found = np.unique(code[hit])
-        self.fp += int((~inside & ~hit).sum())
-        self.tp += len(found)
-        self.fn += len(s_codes) - len(found)
-
-    def outcomes(self, pred: LaneGraph, gt: LaneGraph) -> EdgeOutcomes:
-        """What became of each predicted edge of one sample (and of each kept prediction), by the rules
-        :meth:`update` counts with: its ``fp`` is ``unassigned_end + unconnected + reversed``, its ``tp``
-        is ``found_distinct``."""
-        kept, where, groups, s_codes = self._assign(pred, gt)
-        n_s = max(len(groups), 1)
-        sa, sb = self._predicted_edges(pred, kept, where)
-        both = (sa >= 0) & (sb >= 0)
-        inside = both & (sa == sb)
         code, back = sa * n_s + sb, sb * n_s + sa
         hit = both & ~inside & np.isin(code, s_codes)
         reversed_ = both & ~inside & ~hit & np.isin(back, s_codes)
