@@ -11,15 +11,17 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
    ``configs/paper-ours.yaml`` and ``configs/paper-stetr.yaml``, 12,000 samples from 600 training scenes,
    validated on all 50 val sequences — and the four rows of Ours' training ablation on a smaller budget
    (:data:`ABLATION_ROWS`). The checkpoint with the best validation M-F goes into the record (weights
-   only, half precision; STSU's and Ours' of seed 0, the others' stay in their run folder, see
-   ``Run.weights_kept``) with the training log and time; a record or run folder trained with another
-   config is refused, not mixed in;
+   only, half precision; STSU's and Ours' of seed 0, see ``Run.weights_kept``; the others' wait in
+   ``in-progress/NAME-weights`` until the stages below that need them are recorded) with the training
+   log and time; a record or run folder trained with another config is refused, not mixed in;
 2. evaluate on ``synthetic:test`` (all 50 sequences) at 2 s spacing: STSU(1), PostMerge(3) on STSU's
    single-frame estimates, Ours with past ∈ {0, 1, 2} × future ∈ {0, 1, 2} frames (the one-checkpoint
    ablation, in one pass: :mod:`lanegraph.experiments.frame_ablation`; Ours(1) and Ours(3) are two of its
    cells), STETR(3); the seed-1 and ablation runs' evaluations carry their run's suffix (``STSU(1) seed 1``),
    and the ablation rows are evaluated on Ours(1) and Ours(3) only (the grid's corners);
-3. time each model (ms per output for T = 1, 3, 5; streaming for Ours);
+3. time each model (ms per output for T = 1, 3, 5; streaming for Ours); score a main run's last two
+   validations on every val frame (:mod:`lanegraph.experiments.plateau_check`); sort the predicted edges
+   of STSU(1), PostMerge(3), STETR(3) and Ours(3) by outcome (:mod:`lanegraph.experiments.edge_outcomes`);
 4. write ``docs/results.md`` (the table of docs/design.md §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
 
@@ -155,7 +157,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     optimizer state, in half precision, with the training log, and ``out/NAME`` is no longer needed.
     """
     from lanegraph.config import config_to_dict
-    from lanegraph.models.checkpoint import export_model_checkpoint
+    from lanegraph.models.checkpoint import export_model_checkpoint, validated_checkpoints
     from lanegraph.training.trainer import Trainer
 
     name = run.name
@@ -166,7 +168,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     run_dir, saved = out / name, record / IN_PROGRESS / name
     if name in trained:
         _same_config(trained[name], wanted, trained_path, name, "move the record aside or give --record an empty folder")
-        return _recorded(trained[name], record, run_dir)
+        return _recorded(trained[name], record, record / IN_PROGRESS / (name + STAGE_WEIGHTS))
     done = run_dir / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
         result = json.loads(done.read_text())
@@ -192,9 +194,16 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
                   "train_s": round(wall, 1), "cpu_s": round(cpu, 1), "steps": cfg.optim.steps, "config": wanted}
         atomic_write_text(done, json.dumps(result) + "\n")
     record.mkdir(parents=True, exist_ok=True)
-    # Evaluated in half precision either way; a run whose weights are not kept is evaluated from its run folder.
-    evaluated = record / f"{name}.json" if run.weights_kept else run_dir / EVALUATED
+    # Evaluated in half precision either way. What the run's later stages need and the record does not keep
+    # (the weights of a run whose weights are not kept, a main run's last two validations for the plateau
+    # check) waits in the record's in-progress folder until those stages are recorded: a run folder does not
+    # survive a move to a fresh machine, a committed record does.
+    stage = record / IN_PROGRESS / (name + STAGE_WEIGHTS)
+    evaluated = record / f"{name}.json" if run.weights_kept else stage / EVALUATED
     export_model_checkpoint(result["checkpoint"], evaluated, dtype="float16")
+    if run.group == "main":
+        for v in validated_checkpoints(run_dir)[-2:]:
+            export_model_checkpoint(v, stage / v.name, dtype="float16")
     meta = json.loads(evaluated.read_text(encoding="utf-8")).get("metadata", {})
     atomic_write_text(record / f"{name}-log.jsonl", (run_dir / "log.jsonl").read_text(encoding="utf-8"))
     # The run's entry is written last: a record holds a run only once its files are all there.
@@ -203,7 +212,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
                      "evaluated_val": meta.get("val"), "config": wanted}
     atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
     _drop_in_progress(saved)
-    return _recorded(trained[name], record, run_dir)
+    return _recorded(trained[name], record, stage)
 
 
 def _drop_in_progress(saved: Path) -> None:
@@ -214,22 +223,25 @@ def _drop_in_progress(saved: Path) -> None:
         saved.parent.rmdir()
 
 
-# A run's evaluated checkpoint in its run folder, where the record does not keep its weights (Run.weights_kept).
-EVALUATED = "evaluated.json"
+# What a trained run's later stages need and the record does not keep, in ``in-progress/NAME-weights``: the
+# evaluated checkpoint of a run whose weights are not kept (Run.weights_kept) and, for a main run, the
+# validated-STEP checkpoints of its last two validations (the plateau check's pair); all half precision.
+STAGE_WEIGHTS, EVALUATED = "-weights", "evaluated.json"
 
 
-def _weights_gone(record: Path, out: Path, run: Run, what: str) -> InputError:
-    """The one-line error for a recorded run whose weights are neither in the record nor in its run folder."""
+def _weights_gone(record: Path, run: Run, what: str) -> InputError:
+    """The one-line error for a recorded run whose weights are neither in the record nor in its stage folder."""
     return InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
-                      f"{out / run.name} is gone, so {what}: delete its entry to train it again")
+                      f"{record / IN_PROGRESS / (run.name + STAGE_WEIGHTS)} is gone, so {what}: delete its entry "
+                      "to train it again")
 
 
-def _recorded(entry: dict, record: Path, run_dir: Path) -> dict:
+def _recorded(entry: dict, record: Path, stage: Path) -> dict:
     """A recorded run's entry with ``checkpoint`` as a path to evaluate: the record's file, or for a run whose
-    weights the record does not keep, its run folder's half-precision copy (None once that folder is gone)."""
+    weights the record does not keep, the half-precision copy in its stage folder (None once that is gone)."""
     if entry["checkpoint"] is not None:
         return entry | {"checkpoint": str(record / entry["checkpoint"])}
-    return entry | {"checkpoint": str(run_dir / EVALUATED) if (run_dir / EVALUATED).exists() else None}
+    return entry | {"checkpoint": str(stage / EVALUATED) if (stage / EVALUATED).exists() else None}
 
 
 def _same_config(entry: dict, wanted: dict, source: Path, name: str, remedy: str) -> None:
@@ -430,6 +442,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
     plateau_path = record / PLATEAU_CHECK
     plateau = json.loads(plateau_path.read_text()) if plateau_path.exists() else {}
+    edges_path = record / EDGE_OUTCOMES
+    edges = json.loads(edges_path.read_text()) if edges_path.exists() else {}
     val_seqs = []  # every val frame, for the plateau and shipped checks, rendered on first need
 
     def val_sequences() -> list:
@@ -449,7 +463,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             # scores, the stability added); the time it took first stays counted in the run's total.
             replaced_s = earlier.get("eval_s", 0.0) + earlier.get("eval_s_replaced", 0.0) if earlier else 0.0
             if checkpoint is None:
-                raise _weights_gone(record, out, run, f"{key} cannot be evaluated")
+                raise _weights_gone(record, run, f"{key} cannot be evaluated")
             seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
             print(f"bench paper: evaluating {key}", file=sys.stderr)
             t0 = time.time()
@@ -470,15 +484,27 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             _drop_in_progress(record / IN_PROGRESS / f"{run.name}-evaluation")
         if run.timed and run.model not in speed:
             if checkpoint is None:
-                raise _weights_gone(record, out, run, "it cannot be timed")
+                raise _weights_gone(record, run, "it cannot be timed")
             speed[run.model] = _speed(checkpoint, settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
+        stage = record / IN_PROGRESS / (run.name + STAGE_WEIGHTS)
         if run.group == "main" and run.name not in plateau:
             print(f"bench paper: {run.name}: its last two validations on every synthetic:val frame", file=sys.stderr)
-            plateau[run.name] = plateau_check(out / run.name, val_sequences(), progress)
+            plateau[run.name] = plateau_check(stage if stage.exists() else out / run.name, val_sequences(), progress,
+                                              log=record / f"{run.name}-log.jsonl")
             atomic_write_text(plateau_path, json.dumps(plateau, indent=1) + "\n")
+        for key, contender in _edge_outcome_contenders(run, checkpoint).items():
+            if key not in edges:
+                if contender is not None:
+                    seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
+                edges[key] = _edge_outcome(key, contender, run, seqs, settings, progress)
+                atomic_write_text(edges_path, json.dumps(edges, indent=1) + "\n")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
+        # Every stage that needs the run's weights is recorded: what waited for them is no longer needed.
+        _drop_in_progress(stage)
+        if not run.weights_kept:
+            trained[run.name]["checkpoint"] = None
     every_eval = evals  # with the grids' own entries, whose times stage_seconds counts
     evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
     for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
@@ -488,7 +514,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
     failures = _failure_cases(trained, evals, kinds, settings, limit, seqs, record / FAILURE_CASES,
                               Path(plot).with_name(FAILURE_PICTURE))
-    edges = _edge_outcomes(trained, settings, limit, seqs, record / EDGE_OUTCOMES, progress)
+    edges = {k: edges[k] for k, _ in edge_outcome_keys() if k in edges}
     seconds = stage_seconds(trained, every_eval, speed, shipped, plateau, later=[failures, *edges.values()])
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
@@ -540,28 +566,35 @@ EDGE_OUTCOME_METHODS = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("st
                         "STETR(3)": ("stetr", 1, 1, "model"), "Ours(3)": ("ours", 1, 1, "model")}
 
 
-def _edge_outcomes(trained: dict, settings: PaperSettings, limit: int, seqs: list | None, record_path: Path,
-                   progress: bool) -> dict[str, dict]:
-    """Each method of :data:`EDGE_OUTCOME_METHODS` (and its seed-1 run's) predicted edges sorted by outcome on
-    evenly spaced frames of every test sequence, kept in ``record_path`` as they come and read back; a method
-    whose run is not trained yet, or whose weights are gone, is left out."""
-    from lanegraph.data.synthetic_splits import benchmark_sequences
-    from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE, edge_outcomes
+def edge_outcome_keys() -> list[tuple[str, str]]:
+    """The edge-outcome tallies the record holds, in the document's order: (record key, the run it is of)."""
+    return [(label + suffix, base + (f"-seed{k}" if k else "")) for label, (base, *_) in EDGE_OUTCOME_METHODS.items()
+            for k, suffix in enumerate(SEED_SUFFIXES)]
+
+
+def _edge_outcome_contenders(run: Run, checkpoint: str | None) -> dict:
+    """The edge-outcome tallies :data:`EDGE_OUTCOME_METHODS` asks of ``run``: record key → Contender, or None
+    where the run's weights are gone."""
     from lanegraph.experiments.failure_cases import Contender
 
-    done = json.loads(record_path.read_text(encoding="utf-8")) if record_path.exists() else {}
-    for label, (run, past, future, method) in EDGE_OUTCOME_METHODS.items():
+    out = {}
+    for label, (base, past, future, method) in EDGE_OUTCOME_METHODS.items():
         for k, suffix in enumerate(SEED_SUFFIXES):
-            name = run + (f"-seed{k}" if k else "")
-            checkpoint = trained.get(name, {}).get("checkpoint")
-            if label + suffix in done or checkpoint is None:
-                continue
-            seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
-            print(f"bench paper: the predicted edges of {label + suffix}, by outcome", file=sys.stderr)
-            done[label + suffix] = edge_outcomes(Contender(label, checkpoint, past, future, method), seqs,
-                                                 settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
-            atomic_write_text(record_path, json.dumps(done, indent=1) + "\n")
-    return done
+            if run.name == base + (f"-seed{k}" if k else ""):
+                out[label + suffix] = None if checkpoint is None else Contender(label, checkpoint, past, future, method)
+    return out
+
+
+def _edge_outcome(key: str, contender, run: Run, seqs: list, settings: PaperSettings, progress: bool) -> dict:
+    """One method's predicted edges sorted by outcome on evenly spaced frames of every test sequence, or
+    ``{"unavailable": why}`` for a run recorded before this stage existed whose weights are gone (None)."""
+    from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE, edge_outcomes
+
+    if contender is None:
+        return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage "
+                               "first ran"}
+    print(f"bench paper: the predicted edges of {key}, by outcome", file=sys.stderr)
+    return edge_outcomes(contender, seqs, settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
 
 
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:
@@ -859,11 +892,16 @@ def edge_outcome_lines(outcomes: dict[str, dict] | None) -> list[str]:
              "Outcomes in % of the edges scored:", "",
              "| method | samples | edges scored | found | reversed | no edge | an end on no lane | inside one lane "
              "(ignored; a count) | kept predictions on a lane (% of kept) |", "|---|---|---|---|---|---|---|---|---|"]
+    missing = [f"{label} ({c['unavailable']})" for label, c in outcomes.items() if "unavailable" in c]
     for label, c in outcomes.items():
+        if "unavailable" in c:
+            continue
         share = outcome_shares(c)
         lines.append(f"| {label} | {c['samples']} | {c['predicted'] - c['inside']} | " + " | ".join(
             f"{100 * share[k]:.1f}" for k in ("found", "reversed", "unconnected", "unassigned_end"))
             + f" | {c['inside']} | {100 * share['on a lane']:.1f} |")
+    if missing:
+        lines += ["", "Not tallied: " + "; ".join(missing) + "."]
     return lines
 
 

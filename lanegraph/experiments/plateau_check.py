@@ -27,24 +27,29 @@ def _validation_steps(log: Path) -> list[int]:
     return sorted(steps)
 
 
-def plateau_check(run_dir: str | Path, seqs: list, progress: bool = False) -> dict:
+def plateau_check(run_dir: str | Path, seqs: list, progress: bool = False, log: str | Path | None = None) -> dict:
     """Score a finished run's last two validation checkpoints on ``seqs`` (every frame), with the frames its
     validation used (its config's ``data.past`` / ``data.future``, ``data.eval_spacing_s`` apart).
 
     Returns ``{"previous": {"step", "M-F", "Detect", "C-F", "samples"}, "last": {...}, "change": last − previous
     M-F, "plateau": |change| ≤ PLATEAU_M_F, "eval_s"}``, or ``{"unavailable": why}`` when the run folder does
-    not hold the checkpoints of its last two validations.
+    not hold the checkpoints of its last two validations. ``log`` is the run's training log (default: the
+    run folder's ``log.jsonl``), for a folder that holds the checkpoints only.
     """
     from lanegraph.inference.evaluate import evaluate_model
     from lanegraph.models.checkpoint import load_model
 
     run_dir = Path(run_dir)
-    if not (run_dir / "log.jsonl").exists():
+    log = run_dir / "log.jsonl" if log is None else Path(log)
+    if not run_dir.exists() or not log.exists():
         return {"unavailable": f"{run_dir} no longer holds the run's checkpoints"}
-    validated = _validation_steps(run_dir / "log.jsonl")
+    validated = _validation_steps(log)
     kept = validated_checkpoints(run_dir)
     if len(kept) >= 2:
         paths = {"previous": kept[-2], "last": kept[-1]}
+    elif len(validated) < 2:
+        once = f"its only validation is at step {validated[0]}" if validated else "it never validated"
+        return {"unavailable": f"{once}: there is no pair of validations to score"}
     else:  # a run folder from before validated-STEP checkpoints
         paths = {"previous": run_dir / "best.json", "last": run_dir / "last.json"}
         if not all(p.exists() for p in paths.values()):

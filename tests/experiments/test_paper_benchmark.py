@@ -88,9 +88,9 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
 
     plateau = json.loads((record / "plateau-check.json").read_text())
     assert list(plateau) == [r.name for r in RUNS if r.group == "main"] == ["stsu", "ours", "stsu-seed1", "ours-seed1", "stetr"]
-    assert all("its best validation is its last (step 2)" in c["unavailable"] for c in plateau.values())
+    assert all("its only validation is at step 2" in c["unavailable"] for c in plateau.values())
     rows = {r[0]: r for r in _table(text, "| run | steps | samples |")}
-    assert rows["stsu"][7].startswith("not measured: its best validation is its last") and rows["ours-ablation0"][7] == "–"
+    assert rows["stsu"][7].startswith("not measured: its only validation is at step 2") and rows["ours-ablation0"][7] == "–"
     sec = out["seconds"]
     assert sec["total"] >= sec["train"] > 0
     whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*evaluation ([\d.]+) min .*speed ([\d.]+) min", text)
@@ -110,9 +110,11 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     row = _table(text, "| road | sequence |")[0]
     assert row[1] == cases[0]["sequence"] and row[3] == cases[0]["sample_id"]
     # What each method's predicted edges are: every method and the second seed's, on the frames tallied.
-    edges = json.loads((record / "edge-outcomes.json").read_text())
+    # Each is tallied right after its run's evaluation (the record's order), the document in the methods' order.
+    edges = json.loads((record / "results.json").read_text())["edge_outcomes"]
     assert list(edges) == ["STSU(1)", "STSU(1) seed 1", "PostMerge(3)", "PostMerge(3) seed 1", "STETR(3)", "Ours(3)",
                            "Ours(3) seed 1"]
+    assert json.loads((record / "edge-outcomes.json").read_text()) == edges
     assert all(e["samples"] == min(FRAMES_PER_SEQUENCE, out["evaluations"]["STSU(1)"]["samples"]) for e in edges.values())
     rows = {r[0]: r for r in _table(text, "| method | samples | edges scored |")}
     assert list(rows) == list(edges) and rows["Ours(3)"][2] == str(edges["Ours(3)"]["predicted"] - edges["Ours(3)"]["inside"])
@@ -130,13 +132,13 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     for run in RUNS:
         assert (record / f"{run.name}-log.jsonl").stat().st_size > 0
         assert trained[run.name]["evaluated_step"] == trained[run.name]["steps"]  # smoke: validated at the end only
-        if not run.weights_kept:  # evaluated from the run folder's half-precision copy; no weight file in the record
+        if not run.weights_kept:  # evaluated from a half-precision copy, deleted once its stages were recorded
             assert trained[run.name]["checkpoint"] is None and not list(record.glob(f"{run.name}.*"))
-            meta = json.loads((tmp_path / "run" / run.name / "evaluated.json").read_text())
-        else:
-            meta = json.loads((record / f"{run.name}.json").read_text())
-            with safe_open(record / f"{run.name}.safetensors", "pt") as f:
-                assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
+            assert results["trained"][run.name]["checkpoint"] is None
+            continue
+        meta = json.loads((record / f"{run.name}.json").read_text())
+        with safe_open(record / f"{run.name}.safetensors", "pt") as f:
+            assert all(k.startswith("model/") for k in f.keys())  # no optimizer state
         assert meta["config"]["model"]["kind"] == run.model and meta["metadata"]["weights_dtype"] == "float16"
     assert trained["stsu-seed1"]["config"]["seed"] == 1 and trained["stsu"]["config"]["seed"] == 0
     for run in [r for r in RUNS if r.suffix]:  # the second seed and the ablation rows: their own evaluations beside seed 0's
@@ -170,6 +172,30 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert "stetr" in speed and list(speed["stsu"]["ms_per_output"]) == ["recompute"]
     assert list(speed["stsu"]["ms_per_output"]["recompute"]) == ["1"]  # one frame whatever T: timed once
     assert list(speed["ours"]["ms_per_output"]["streaming"]) == ["1", "3", "5"]
+
+    # A run whose weights the record does not keep waits for its later stages in in-progress/NAME-weights (the
+    # part of the record a stopped session commits): a fresh clone evaluates and tallies it from there, then
+    # drops it. A tally whose run's weights are nowhere says why, in the record and the document.
+    from lanegraph.models.checkpoint import export_model_checkpoint
+
+    export_model_checkpoint(record / "stsu.json", record / "in-progress" / "stsu-seed1-weights" / "evaluated.json",
+                            dtype="float16")
+    kept = json.loads((record / "evaluations.json").read_text())
+    del kept["STSU(1) seed 1"]
+    (record / "evaluations.json").write_text(json.dumps(kept))
+    kept = json.loads((record / "edge-outcomes.json").read_text())
+    del kept["STSU(1) seed 1"], kept["Ours(3) seed 1"]
+    (record / "edge-outcomes.json").write_text(json.dumps(kept))
+    shutil.rmtree(tmp_path / "run")
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "training" not in res.stderr and "evaluating STSU(1) seed 1" in res.stderr
+    assert "evaluating PostMerge(3) seed 1" not in res.stderr and not (record / "in-progress").exists()
+    assert json.loads((record / "evaluations.json").read_text())["STSU(1) seed 1"]["per_sequence"]
+    tallies = json.loads((record / "edge-outcomes.json").read_text())
+    assert tallies["STSU(1) seed 1"]["samples"] > 0
+    assert "ours-seed1's weights are not kept in the record" in tallies["Ours(3) seed 1"]["unavailable"]
+    assert "Not tallied: Ours(3) seed 1 (ours-seed1's weights" in doc.read_text()
 
     # An ablation row's evaluation lost, and with the run folder gone its weights are nowhere: one line, no traceback.
     kept = json.loads((record / "evaluations.json").read_text())

@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import pytest
 
@@ -47,7 +48,29 @@ def test_a_run_without_the_checkpoints_of_its_last_two_validations_says_why_it_i
                                                                                               val_sequences):
     once = _train(tiny_dataset, tmp_path / "once", steps=2, val_every=100)  # validated at its end only
     assert [p.name for p in validated_checkpoints(once)] == ["validated-2.json"]
-    assert "its best validation is its last (step 2)" in plateau_check(once, val_sequences)["unavailable"]
-    (once / "best.json").unlink()
-    assert "no longer holds the run's checkpoints" in plateau_check(once, val_sequences)["unavailable"]
+    assert "its only validation is at step 2: there is no pair" in plateau_check(once, val_sequences)["unavailable"]
     assert "no longer holds" in plateau_check(tmp_path / "gone", val_sequences)["unavailable"]
+    # Validated twice, but only the last kept: an older folder's best and last are the same step, or gone.
+    twice = _train(tiny_dataset, tmp_path / "twice", steps=2, val_every=1)
+    for path in validated_checkpoints(twice):
+        remove_checkpoint(path)
+    for suffix in (".json", ".safetensors"):
+        shutil.copy2(twice / f"last{suffix}", twice / f"best{suffix}")
+    assert "its best validation is its last (step 2)" in plateau_check(twice, val_sequences)["unavailable"]
+    (twice / "best.json").unlink()
+    assert "no longer holds the run's checkpoints" in plateau_check(twice, val_sequences)["unavailable"]
+
+
+def test_the_pair_is_scored_from_a_folder_of_checkpoints_with_the_log_kept_elsewhere(tiny_dataset, tmp_path,
+                                                                                    val_sequences):
+    """The benchmark keeps a trained run's validated checkpoints in its record, its log beside them."""
+    run = _train(tiny_dataset, tmp_path / "run", steps=2, val_every=1, lr="1e-12")
+    kept = tmp_path / "record" / "in-progress" / "run-weights"
+    kept.mkdir(parents=True)
+    for path in validated_checkpoints(run):
+        for suffix in (".json", ".safetensors"):
+            shutil.copy2(path.with_suffix(suffix), kept / path.with_suffix(suffix).name)
+    assert "no longer holds" in plateau_check(kept, val_sequences)["unavailable"]  # no log there, none given
+    check = plateau_check(kept, val_sequences, log=run / "log.jsonl")
+    assert (check["previous"]["step"], check["last"]["step"]) == (1, 2)
+    assert check == plateau_check(run, val_sequences) | {"eval_s": check["eval_s"]}
