@@ -1,6 +1,6 @@
 # Ours for `lanegraph bench paper`: the architecture of configs/synthetic.yaml (the shipped model's first
 # stage) trained as the paper trains it — a random 1 to 3 frames per sample within ±3 s, unseen BEV tokens
-# masked — for 12,000 samples from 600 scenes, validated on all 50 val sequences. The benchmark's ablation
+# masked — for 18,000 samples from 900 scenes, validated on all 50 val sequences. The benchmark's ablation
 # rows turn random_frames, mask_unseen and the ±3 s window off again (paper_benchmark.RUNS).
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
@@ -36,19 +36,19 @@ data:
   random_frames: true      # 1 to 3 frames, the reference always: one checkpoint for every window
   eval_spacing_s: 2.0
   scenes_at_once: 8
-  samples_per_scene: 20    # 12,000 samples visit 600 scenes
+  samples_per_scene: 20    # 18,000 samples visit 900 scenes
 optim:
   lr: 3.0e-4
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 6000             # 12,000 samples at batch 2
+  steps: 9000             # 18,000 samples at batch 2
   schedule: cosine
   warmup_steps: 200
   backbone_lr_scale: 0.5
   aux_loss: true
   centerline_loss_weight: 1.0
 seed: 0
-val_every: 1500
+val_every: 2250
 checkpoint_every: 200
 log_every: 20

@@ -26,18 +26,18 @@ data:
   window_s: 3.0            # as Ours: the test's ±2 s inside the training offsets
   eval_spacing_s: 2.0
   scenes_at_once: 8
-  samples_per_scene: 20    # 12,000 samples visit 600 scenes
+  samples_per_scene: 20    # 18,000 samples visit 900 scenes
 optim:
   lr: 3.0e-4
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 6000             # 12,000 samples at batch 2
+  steps: 9000             # 18,000 samples at batch 2
   schedule: cosine
   warmup_steps: 200
   backbone_lr_scale: 0.5
   aux_loss: true
 seed: 0
-val_every: 1500
+val_every: 2250
 checkpoint_every: 200
 log_every: 20

@@ -8,7 +8,7 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
 
 1. train from scratch: STSU (one frame) and Ours (1 to 3 frames within ±3 s; one checkpoint serves
    every window) with seeds 0 and 1, STETR (three frames) with seed 0 — ``configs/paper-stsu.yaml``,
-   ``configs/paper-ours.yaml`` and ``configs/paper-stetr.yaml``, 12,000 samples from 600 training scenes,
+   ``configs/paper-ours.yaml`` and ``configs/paper-stetr.yaml``, 18,000 samples from 900 training scenes,
    validated on all 50 val sequences — and the four rows of Ours' training ablation on a smaller budget
    (:data:`ABLATION_ROWS`). The checkpoint with the best validation M-F goes into the record (weights
    only, half precision; STSU's and Ours' of seed 0, see ``Run.weights_kept``; the others' wait in
@@ -90,20 +90,20 @@ ABLATION_ROWS = (("base", ("data.random_frames=false", "model.mask_unseen=false"
 SPEEDUPS_OFF = ("model.attention_dropout=null", "model.frozen_stem=false")
 WITHOUT_SPEEDUPS = "+ offsets, without the speed-ups"
 _STSU_EVALS = {"STSU(1)": (0, 0, "model"), "PostMerge(3)": (1, 1, "postmerge")}
-# In the order they are trained: the headline comparison first (STSU and Ours, seed 0, then seed 1: what the
-# claims need decided, should the budget run out), then the ablation and the speed check, whose budget is
-# fixed whatever the main rows' schedule becomes (at 6,000 steps some main runs were still rising at their
-# end: docs/results.md), then STETR, the one main row left.
-RUNS = (Run("stsu", "stsu", (), _STSU_EVALS, timed=True, weights_kept=True),
-        Run("ours", "ours", (), {"Ours(grid)": (2, 2, "grid")}, timed=True, weights_kept=True),
-        Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
+# In the order they are trained: the headline comparison first (STSU and Ours, seeds 1 and 0: what the
+# claims need decided, should the budget run out), then STETR, then the ablation and the speed check. Seed 1
+# of STSU comes first: on the 6,000-step schedule it was still rising at its end (results/paper-6000-steps),
+# and it is the cheapest run to show whether the 9,000-step one reaches the plateau.
+RUNS = (Run("stsu-seed1", "stsu", ("seed=1",), _STSU_EVALS, suffix=" seed 1"),
+        Run("stsu", "stsu", (), _STSU_EVALS, timed=True, weights_kept=True),
         Run("ours-seed1", "ours", ("seed=1",), {"Ours(grid)": (2, 2, "grid")}, suffix=" seed 1"),
+        Run("ours", "ours", (), {"Ours(grid)": (2, 2, "grid")}, timed=True, weights_kept=True),
+        Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True),
         *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "corners")},
               suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)),
         # What the training speed-ups cost in accuracy: the last ablation row without them.
         Run("ours-without-speedups", "ours", ABLATION_SCHEDULE + SPEEDUPS_OFF, {"Ours(grid)": (1, 1, "corners")},
-            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check"),
-        Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True))
+            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check"))
 SEED_SUFFIXES = ("", " seed 1")  # the main rows' two training seeds, as evaluation labels carry them
 # The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).
 ROAD_GROUPS = (("all", lambda k: True), ("city grid", lambda k: k["layout"] == "grid"),

@@ -87,7 +87,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     from lanegraph.experiments.paper_benchmark import RUNS
 
     plateau = json.loads((record / "plateau-check.json").read_text())
-    assert list(plateau) == [r.name for r in RUNS if r.group == "main"] == ["stsu", "ours", "stsu-seed1", "ours-seed1", "stetr"]
+    assert list(plateau) == [r.name for r in RUNS if r.group == "main"] == ["stsu-seed1", "stsu", "ours-seed1", "ours", "stetr"]
     assert all("its only validation is at step 2" in c["unavailable"] for c in plateau.values())
     rows = {r[0]: r for r in _table(text, "| run | steps | samples |")}
     assert rows["stsu"][7].startswith("not measured: its only validation is at step 2") and rows["ours-ablation0"][7] == "–"
@@ -364,20 +364,20 @@ def test_a_model_trained_on_another_schedule_is_refused_not_mixed_in(tmp_path):
     """A record (or a finished run folder) from another number of steps: one line naming the file, nothing run."""
     record, out = tmp_path / "record", tmp_path / "run"
     record.mkdir()
-    (record / "training.json").write_text(json.dumps({"stsu": {"checkpoint": "stsu.json", "train_s": 9.0, "steps": 5}}))
+    (record / "training.json").write_text(json.dumps({"stsu-seed1": {"checkpoint": None, "train_s": 9.0, "steps": 5}}))
     cmd = [sys.executable, "-m", "lanegraph", "bench", "paper", "--smoke", "--out", str(out), "--record", str(record),
            "--markdown", str(tmp_path / "results.md"), "--json"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and res.stdout == ""
-    assert res.stderr.strip().count("\n") == 0 and "training.json: stsu was trained 5 steps, this run trains 2" in res.stderr
-    assert not (out / "stsu").exists() and not (tmp_path / "results.md").exists()
+    assert res.stderr.strip().count("\n") == 0 and "training.json: stsu-seed1 was trained 5 steps, this run trains 2" in res.stderr
+    assert not (out / "stsu-seed1").exists() and not (tmp_path / "results.md").exists()
 
     (record / "training.json").unlink()
-    (out / "stsu").mkdir(parents=True)
-    (out / "stsu" / "done.json").write_text(json.dumps({"checkpoint": "x.json", "train_s": 9.0, "steps": 5}))
+    (out / "stsu-seed1").mkdir(parents=True)
+    (out / "stsu-seed1" / "done.json").write_text(json.dumps({"checkpoint": "x.json", "train_s": 9.0, "steps": 5}))
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and res.stderr.strip().count("\n") == 0
-    assert "done.json: stsu was trained 5 steps, this run trains 2" in res.stderr
+    assert "done.json: stsu-seed1 was trained 5 steps, this run trains 2" in res.stderr
     assert not (record / "training.json").exists()
 
 
