@@ -227,6 +227,7 @@ def _drop_in_progress(saved: Path) -> None:
 # evaluated checkpoint of a run whose weights are not kept (Run.weights_kept) and, for a main run, the
 # validated-STEP checkpoints of its last two validations (the plateau check's pair); all half precision.
 STAGE_WEIGHTS, EVALUATED = "-weights", "evaluated.json"
+PLATEAU_PARTIAL = "plateau-check-partial.json"  # the plateau check's first score, kept beside its checkpoints
 
 
 def _weights_gone(record: Path, run: Run, what: str) -> InputError:
@@ -491,7 +492,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
         if run.group == "main" and run.name not in plateau:
             print(f"bench paper: {run.name}: its last two validations on every synthetic:val frame", file=sys.stderr)
             plateau[run.name] = plateau_check(stage if stage.exists() else out / run.name, val_sequences(), progress,
-                                              log=record / f"{run.name}-log.jsonl")
+                                              log=record / f"{run.name}-log.jsonl",
+                                              partial=stage / PLATEAU_PARTIAL if stage.exists() else None)
             atomic_write_text(plateau_path, json.dumps(plateau, indent=1) + "\n")
         for key, contender in _edge_outcome_contenders(run, checkpoint).items():
             if key not in edges:

@@ -14,6 +14,7 @@ import json
 import time
 from pathlib import Path
 
+from lanegraph.atomic_files import atomic_write_text
 from lanegraph.models.checkpoint import validated_checkpoints
 
 # The plateau test: the last two validations within this much M-F (1 point).
@@ -27,14 +28,17 @@ def _validation_steps(log: Path) -> list[int]:
     return sorted(steps)
 
 
-def plateau_check(run_dir: str | Path, seqs: list, progress: bool = False, log: str | Path | None = None) -> dict:
+def plateau_check(run_dir: str | Path, seqs: list, progress: bool = False, log: str | Path | None = None,
+                  partial: str | Path | None = None) -> dict:
     """Score a finished run's last two validation checkpoints on ``seqs`` (every frame), with the frames its
     validation used (its config's ``data.past`` / ``data.future``, ``data.eval_spacing_s`` apart).
 
     Returns ``{"previous": {"step", "M-F", "Detect", "C-F", "samples"}, "last": {...}, "change": last − previous
     M-F, "plateau": |change| ≤ PLATEAU_M_F, "eval_s"}``, or ``{"unavailable": why}`` when the run folder does
     not hold the checkpoints of its last two validations. ``log`` is the run's training log (default: the
-    run folder's ``log.jsonl``), for a folder that holds the checkpoints only.
+    run folder's ``log.jsonl``), for a folder that holds the checkpoints only. With ``partial``, each
+    checkpoint's score is kept in that file as soon as it is made and read back by the next call (the two
+    take a while each: a check stopped halfway goes on with the second); ``eval_s`` counts both calls.
     """
     from lanegraph.inference.evaluate import evaluate_model
     from lanegraph.models.checkpoint import load_model
@@ -65,12 +69,20 @@ def plateau_check(run_dir: str | Path, seqs: list, progress: bool = False, log: 
     data = meta["last"]["config"]["data"]
     out: dict = {"sequences": len(seqs), "past": data["past"], "future": data["future"]}
     t0 = time.time()
+    kept_scores = json.loads(Path(partial).read_text(encoding="utf-8")) if partial and Path(partial).exists() else {}
+    earlier_s = kept_scores.pop("eval_s", 0.0)
     for which, path in paths.items():
+        if kept_scores.get(which, {}).get("step") == steps[which] and kept_scores[which]["sequences"] == len(seqs):
+            out[which] = {k: v for k, v in kept_scores[which].items() if k != "sequences"}
+            continue
         model, _, _ = load_model(path)
         m, _ = evaluate_model(model, seqs, data["past"], data["future"], data["eval_spacing_s"], "model",
                               progress=progress)
         out[which] = {"step": steps[which], **{k: m[k] for k in ("M-F", "Detect", "C-F", "samples")}}
+        if partial:
+            kept_scores[which] = out[which] | {"sequences": len(seqs)}
+            atomic_write_text(partial, json.dumps(kept_scores | {"eval_s": earlier_s + time.time() - t0}) + "\n")
     out["change"] = out["last"]["M-F"] - out["previous"]["M-F"]
     out["plateau"] = abs(out["change"]) <= PLATEAU_M_F
-    out["eval_s"] = round(time.time() - t0, 1)
+    out["eval_s"] = round(earlier_s + time.time() - t0, 1)
     return out

@@ -74,3 +74,39 @@ def test_the_pair_is_scored_from_a_folder_of_checkpoints_with_the_log_kept_elsew
     check = plateau_check(kept, val_sequences, log=run / "log.jsonl")
     assert (check["previous"]["step"], check["last"]["step"]) == (1, 2)
     assert check == plateau_check(run, val_sequences) | {"eval_s": check["eval_s"]}
+
+
+def test_a_check_stopped_after_its_first_checkpoint_goes_on_with_the_second(tiny_dataset, tmp_path, val_sequences,
+                                                                           monkeypatch):
+    import lanegraph.inference.evaluate as evaluate
+
+    run = _train(tiny_dataset, tmp_path / "run", steps=2, val_every=1, lr="1e-12")
+    partial = tmp_path / "partial.json"
+    straight = plateau_check(run, val_sequences)
+    scored = []
+    real = evaluate.evaluate_model
+
+    def stop_on_the_second(*args, **kwargs):
+        if scored:
+            raise KeyboardInterrupt  # the sitting ends during the second checkpoint
+        scored.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(evaluate, "evaluate_model", stop_on_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        plateau_check(run, val_sequences, partial=partial)
+    kept = json.loads(partial.read_text())
+    assert kept["previous"]["step"] == 1 and "last" not in kept and kept["eval_s"] > 0
+    monkeypatch.setattr(evaluate, "evaluate_model", real)
+    calls = []
+    monkeypatch.setattr(evaluate, "evaluate_model", lambda *a, **k: calls.append(1) or real(*a, **k))
+    again = plateau_check(run, val_sequences, partial=partial)
+    assert len(calls) == 1  # only the second checkpoint is scored again
+    assert {k: v for k, v in again.items() if k != "eval_s"} == {k: v for k, v in straight.items() if k != "eval_s"}
+    assert again["eval_s"] >= kept["eval_s"]
+    # A partial score of other frames (another val set) is not reused.
+    kept["previous"]["sequences"] += 1
+    partial.write_text(json.dumps(kept))
+    calls.clear()
+    plateau_check(run, val_sequences, partial=partial)
+    assert len(calls) == 2
