@@ -516,7 +516,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
     failures = _failure_cases(trained, evals, kinds, settings, limit, seqs, record / FAILURE_CASES,
                               Path(plot).with_name(FAILURE_PICTURE))
-    edges = {k: edges[k] for k, _ in edge_outcome_keys() if k in edges}
+    edges = {k: edges[k] for k, _, _ in _edge_outcome_tallies() if k in edges}
     seconds = stage_seconds(trained, every_eval, speed, shipped, plateau, later=[failures, *edges.values()])
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
@@ -568,9 +568,11 @@ EDGE_OUTCOME_METHODS = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("st
                         "STETR(3)": ("stetr", 1, 1, "model"), "Ours(3)": ("ours", 1, 1, "model")}
 
 
-def edge_outcome_keys() -> list[tuple[str, str]]:
-    """The edge-outcome tallies the record holds, in the document's order: (record key, the run it is of)."""
-    return [(label + suffix, base + (f"-seed{k}" if k else "")) for label, (base, *_) in EDGE_OUTCOME_METHODS.items()
+def _edge_outcome_tallies() -> list[tuple[str, str, tuple]]:
+    """The edge-outcome tallies the record holds, in the document's order: (record key, the run it is of,
+    (label, past, future, method) of its Contender)."""
+    return [(label + suffix, base + (f"-seed{k}" if k else ""), (label, past, future, method))
+            for label, (base, past, future, method) in EDGE_OUTCOME_METHODS.items()
             for k, suffix in enumerate(SEED_SUFFIXES)]
 
 
@@ -579,12 +581,8 @@ def _edge_outcome_contenders(run: Run, checkpoint: str | None) -> dict:
     where the run's weights are gone."""
     from lanegraph.experiments.failure_cases import Contender
 
-    out = {}
-    for label, (base, past, future, method) in EDGE_OUTCOME_METHODS.items():
-        for k, suffix in enumerate(SEED_SUFFIXES):
-            if run.name == base + (f"-seed{k}" if k else ""):
-                out[label + suffix] = None if checkpoint is None else Contender(label, checkpoint, past, future, method)
-    return out
+    return {key: None if checkpoint is None else Contender(label, checkpoint, past, future, method)
+            for key, name, (label, past, future, method) in _edge_outcome_tallies() if name == run.name}
 
 
 def _edge_outcome(key: str, contender, run: Run, seqs: list, settings: PaperSettings, progress: bool) -> dict:
