@@ -36,6 +36,7 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -168,7 +169,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     run_dir, saved = out / name, record / IN_PROGRESS / name
     if name in trained:
         _same_config(trained[name], wanted, trained_path, name, "move the record aside or give --record an empty folder")
-        return _recorded(trained[name], record, record / IN_PROGRESS / (name + STAGE_WEIGHTS))
+        return _recorded(trained[name], record, stage_folder(record, name))
     done = run_dir / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
         result = json.loads(done.read_text())
@@ -198,7 +199,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     # (the weights of a run whose weights are not kept, a main run's last two validations for the plateau
     # check) waits in the record's in-progress folder until those stages are recorded: a run folder does not
     # survive a move to a fresh machine, a committed record does.
-    stage = record / IN_PROGRESS / (name + STAGE_WEIGHTS)
+    stage = stage_folder(record, name)
     evaluated = record / f"{name}.json" if run.weights_kept else stage / EVALUATED
     export_model_checkpoint(result["checkpoint"], evaluated, dtype="float16")
     if run.group == "main":
@@ -230,10 +231,15 @@ STAGE_WEIGHTS, EVALUATED = "-weights", "evaluated.json"
 PLATEAU_PARTIAL = "plateau-check-partial.json"  # the plateau check's first score, kept beside its checkpoints
 
 
+def stage_folder(record: Path, name: str) -> Path:
+    """Where run ``name``'s later stages find what they need and the record does not keep (:data:`STAGE_WEIGHTS`)."""
+    return record / IN_PROGRESS / (name + STAGE_WEIGHTS)
+
+
 def _weights_gone(record: Path, run: Run, what: str) -> InputError:
     """The one-line error for a recorded run whose weights are neither in the record nor in its stage folder."""
     return InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
-                      f"{record / IN_PROGRESS / (run.name + STAGE_WEIGHTS)} is gone, so {what}: delete its entry "
+                      f"{stage_folder(record, run.name)} is gone, so {what}: delete its entry "
                       "to train it again")
 
 
@@ -451,6 +457,11 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
         if not val_seqs:
             val_seqs.extend(cached_sequences(benchmark_sequences("val", 1 if settings.smoke else 50), max_frames=None))
         return val_seqs
+
+    def test_sequences() -> list:
+        nonlocal seqs
+        seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
+        return seqs
     trained, shipped = {}, None
     for run in RUNS:
         trained[run.name] = _train(run, configs, out, record, settings, progress)
@@ -465,19 +476,18 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             replaced_s = earlier.get("eval_s", 0.0) + earlier.get("eval_s_replaced", 0.0) if earlier else 0.0
             if checkpoint is None:
                 raise _weights_gone(record, run, f"{key} cannot be evaluated")
-            seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
             print(f"bench paper: evaluating {key}", file=sys.stderr)
             t0 = time.time()
             if method in ("grid", "corners"):  # the ablation in one pass: each frame's BEV map computed once
-                grid = _evaluate_grid(checkpoint, seqs, p, f, settings.spacing_s, progress, corners=method == "corners",
-                                      partial=record / IN_PROGRESS / f"{run.name}-evaluation")
+                grid = _evaluate_grid(checkpoint, test_sequences(), p, f, settings.spacing_s, progress,
+                                      corners=method == "corners", partial=record / IN_PROGRESS / f"{run.name}-evaluation")
                 # Its time includes what earlier runs spent on the sequences they finished (a resumed evaluation).
                 spent = time.time() - t0 + max(e.pop("earlier_s") for e in grid.values())
                 for (gp, gf), e in grid.items():
                     evals[f"Ours(p{gp},f{gf}){run.suffix}"] = e | {"eval_s_grid": round(spent, 1)}
                 evals[key] = {"eval_s": round(spent, 1)}
             else:
-                evals[key] = _evaluate(checkpoint, seqs, p, f, settings.spacing_s, method)
+                evals[key] = _evaluate(checkpoint, test_sequences(), p, f, settings.spacing_s, method)
                 evals[key]["eval_s"] = round(time.time() - t0, 1)
                 if replaced_s:
                     evals[key]["eval_s_replaced"] = round(replaced_s, 1)
@@ -488,18 +498,17 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
                 raise _weights_gone(record, run, "it cannot be timed")
             speed[run.model] = _speed(checkpoint, settings)
             atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
-        stage = record / IN_PROGRESS / (run.name + STAGE_WEIGHTS)
+        stage = stage_folder(record, run.name)
         if run.group == "main" and run.name not in plateau:
             print(f"bench paper: {run.name}: its last two validations on every synthetic:val frame", file=sys.stderr)
-            plateau[run.name] = plateau_check(stage if stage.exists() else out / run.name, val_sequences(), progress,
-                                              log=record / f"{run.name}-log.jsonl",
-                                              partial=stage / PLATEAU_PARTIAL if stage.exists() else None)
+            # A run trained before the stage folder existed has its pair in its run folder, if anywhere.
+            pair, partial = (stage, stage / PLATEAU_PARTIAL) if stage.exists() else (out / run.name, None)
+            plateau[run.name] = plateau_check(pair, val_sequences(), progress, log=record / f"{run.name}-log.jsonl",
+                                              partial=partial)
             atomic_write_text(plateau_path, json.dumps(plateau, indent=1) + "\n")
         for key, contender in _edge_outcome_contenders(run, checkpoint).items():
             if key not in edges:
-                if contender is not None:
-                    seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
-                edges[key] = _edge_outcome(key, contender, run, seqs, settings, progress)
+                edges[key] = _edge_outcome(key, contender, run, test_sequences, settings, progress)
                 atomic_write_text(edges_path, json.dumps(edges, indent=1) + "\n")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
@@ -585,16 +594,18 @@ def _edge_outcome_contenders(run: Run, checkpoint: str | None) -> dict:
             for key, name, (label, past, future, method) in _edge_outcome_tallies() if name == run.name}
 
 
-def _edge_outcome(key: str, contender, run: Run, seqs: list, settings: PaperSettings, progress: bool) -> dict:
-    """One method's predicted edges sorted by outcome on evenly spaced frames of every test sequence, or
-    ``{"unavailable": why}`` for a run recorded before this stage existed whose weights are gone (None)."""
+def _edge_outcome(key: str, contender, run: Run, seqs: Callable[[], list], settings: PaperSettings,
+                  progress: bool) -> dict:
+    """One method's predicted edges sorted by outcome on evenly spaced frames of every test sequence (``seqs()``,
+    rendered only if needed), or ``{"unavailable": why}`` for a run recorded before this stage existed whose
+    weights are gone (None)."""
     from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE, edge_outcomes
 
     if contender is None:
         return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage "
                                "first ran"}
     print(f"bench paper: the predicted edges of {key}, by outcome", file=sys.stderr)
-    return edge_outcomes(contender, seqs, settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
+    return edge_outcomes(contender, seqs(), settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
 
 
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:

@@ -97,7 +97,6 @@ def test_a_check_stopped_after_its_first_checkpoint_goes_on_with_the_second(tiny
         plateau_check(run, val_sequences, partial=partial)
     kept = json.loads(partial.read_text())
     assert kept["previous"]["step"] == 1 and "last" not in kept and kept["eval_s"] > 0
-    monkeypatch.setattr(evaluate, "evaluate_model", real)
     calls = []
     monkeypatch.setattr(evaluate, "evaluate_model", lambda *a, **k: calls.append(1) or real(*a, **k))
     again = plateau_check(run, val_sequences, partial=partial)
