@@ -749,21 +749,25 @@ def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
     return out
 
 
-def road_breakdown(evals: dict, kinds: dict[str, dict], metric: str) -> list[dict]:
-    """``metric`` of every method of :data:`METHODS` on each group of :data:`ROAD_GROUPS` that has test
-    sequences, from the evaluations' per-sequence counters: per group ``group``, ``sequences``, ``samples``
-    and ``values`` ({method: fraction}; a method without per-sequence counters is left out)."""
+def road_breakdown(evals: dict, kinds: dict[str, dict], metric: str, suffix: str = "") -> list[dict]:
+    """``metric`` (STSU's keys or :data:`EDGES`) of every method of :data:`METHODS` trained with the seed of
+    ``suffix`` (one of :data:`SEED_SUFFIXES`) on each group of :data:`ROAD_GROUPS` that has test sequences, from
+    the evaluations' per-sequence counters: per group ``group``, ``sequences``, ``samples`` and ``values``
+    ({method: fraction}; a method not evaluated with that seed, or without per-sequence counters, is left out)."""
+    from lanegraph.metrics.edges import summarize_edge_counters
     from lanegraph.metrics.stsu import summarize_counters
 
+    field, summarize, key_of = (("per_sequence_edges", summarize_edge_counters, "C-F") if metric == EDGES
+                                else ("per_sequence", summarize_counters, metric))
     rows = []
     for label, member in ROAD_GROUPS:
         names = sorted(n for n, k in kinds.items() if member(k))
         values, samples = {}, None
         for key in METHODS:
-            per = evals[key].get("per_sequence", {})
+            per = evals.get(key + suffix, {}).get(field, {})
             if names and all(n in per for n in names):
-                m = summarize_counters(np.sum([per[n] for n in names], axis=0))
-                values[key], samples = m[metric], m["samples"]
+                m = summarize(np.sum([per[n] for n in names], axis=0))
+                values[key], samples = m[key_of], m["samples"]
         if values:
             rows.append({"group": label, "sequences": len(names), "samples": samples, "values": values})
     return rows
@@ -1017,11 +1021,14 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     if result.get("road_kinds"):
         lines += ["", "## By kind of road", "",
                   "Each method's numbers on the test sequences of each kind (sums of their per-sequence counters; "
-                  "`lanegraph.data.synthetic_splits.road_kinds`). Rolling terrain is where the flat-ground warp is off; a group "
-                  "of a few sequences is noisy.", ""]
-        for metric in ("M-F", "C-F"):
-            rows = road_breakdown(evals, result["road_kinds"], metric)
-            lines += [f"| {metric} (%) | sequences | samples | " + " | ".join(METHODS) + " |",
+                  "`lanegraph.data.synthetic_splits.road_kinds`), seed 0 first, then seed 1 (STETR has one seed). Rolling "
+                  "terrain is where the flat-ground warp is off; a group of a few sequences is noisy.", ""]
+        # STSU's C-F for the first seed only: the claims rest on C-F (edges), which both seeds show.
+        for metric, suffix in (("M-F", ""), ("C-F", ""), (EDGES, ""), ("M-F", SEED_SUFFIXES[1]), (EDGES, SEED_SUFFIXES[1])):
+            rows = road_breakdown(evals, result["road_kinds"], metric, suffix)
+            if not rows:
+                continue
+            lines += [f"| {metric} (%){suffix.replace(' seed', ', seed')} | sequences | samples | " + " | ".join(METHODS) + " |",
                       "|---|---|---|" + "---|" * len(METHODS)]
             for r in rows:
                 lines.append(f"| {r['group']} | {r['sequences']} | {r['samples']} | " + " | ".join(

@@ -424,6 +424,7 @@ def test_road_breakdown_sums_the_sequences_of_each_kind():
     from pathlib import Path
 
     from lanegraph.experiments.paper_benchmark import results_markdown, road_breakdown
+    from lanegraph.metrics.edges import summarize_edge_counters
     from lanegraph.metrics.stsu import summarize_counters
 
     evals = _fake_evaluations()
@@ -440,15 +441,16 @@ def test_road_breakdown_sums_the_sequences_of_each_kind():
         assert rows["rolling terrain"]["values"][key] == alone and rows["rolling terrain"]["sequences"] == 1
     assert rows["city grid"]["sequences"] == 2 and rows["left-hand traffic"]["sequences"] == 1
     # An evaluation without per-sequence counters is left out of the breakdown, not guessed.
-    del evals["STETR(3)"]["per_sequence"]
+    del evals["STETR(3)"]["per_sequence"], evals["STETR(3)"]["per_sequence_edges"]
     assert "STETR(3)" not in road_breakdown(evals, kinds, "C-F")[0]["values"]
+    assert "STETR(3)" not in road_breakdown(evals, kinds, "C-F (edges)")[0]["values"]
     result = {"evaluations": evals, "speed": {}, "trained": {}, "road_kinds": kinds,
               "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
               "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
     text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
     from lanegraph.experiments.paper_benchmark import METHODS
 
-    for metric in ("M-F", "C-F"):
+    for metric in ("M-F", "C-F", "C-F (edges)"):
         table = _table(text, f"| {metric} (%) | sequences | samples | " + " | ".join(METHODS) + " |")
         want = road_breakdown(evals, kinds, metric)
         assert [r[0] for r in table] == [r["group"] for r in want]
@@ -459,7 +461,45 @@ def test_road_breakdown_sums_the_sequences_of_each_kind():
             assert row[3:] == [f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS]
             assert row[3 + METHODS.index("STETR(3)")] == "–"  # no per-sequence counters: not guessed
         rolling = table[4]
-        assert rolling[1] == "1" and rolling[3] == f"{100 * summarize_counters(evals['STSU(1)']['per_sequence']['seq0'])[metric]:.2f}"
+        alone = (summarize_edge_counters(evals["STSU(1)"]["per_sequence_edges"]["seq0"])["C-F"] if metric == "C-F (edges)"
+                 else summarize_counters(evals["STSU(1)"]["per_sequence"]["seq0"])[metric])
+        assert rolling[1] == "1" and rolling[3] == f"{100 * alone:.2f}"
+    # No method was trained with a second seed: no seed-1 table.
+    assert ", seed 1 | sequences" not in text
+
+
+def test_road_breakdown_counts_real_edges_and_keeps_the_seeds_apart():
+    from pathlib import Path
+
+    import numpy as np
+
+    from lanegraph.experiments.paper_benchmark import METHODS, results_markdown, road_breakdown
+    from lanegraph.metrics.edges import summarize_edge_counters
+
+    evals = _fake_evaluations()
+    # Seed 1 of two methods only; its STSU keeps half the edge scores (fewer edges), so it differs from seed 0.
+    evals["STSU(1) seed 1"], evals["Ours(3) seed 1"] = evals["STETR(3)"], evals["Ours(p0,f0)"]
+    kinds = {f"seq{k}": {"layout": "grid" if k < 2 else "corridor", "left_hand": False, "rolling": False} for k in range(4)}
+    rows = {r["group"]: r for r in road_breakdown(evals, kinds, "C-F (edges)", " seed 1")}
+    assert set(rows["all"]["values"]) == {"STSU(1)", "Ours(3)"}  # the other methods have no seed 1
+    assert abs(rows["all"]["values"]["STSU(1)"] - evals["STETR(3)"]["edges"]["C-F"]) < 1e-3
+    grid = summarize_edge_counters(np.sum([evals["Ours(p0,f0)"]["per_sequence_edges"][f"seq{k}"] for k in (0, 1)], axis=0))
+    assert rows["city grid"]["values"]["Ours(3)"] == grid["C-F"] and rows["city grid"]["sequences"] == 2
+    seed0 = {r["group"]: r for r in road_breakdown(evals, kinds, "C-F (edges)")}
+    assert seed0["all"]["values"]["STSU(1)"] != rows["all"]["values"]["STSU(1)"]
+    result = {"evaluations": evals, "speed": {}, "trained": {}, "road_kinds": kinds,
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
+              "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
+    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
+    for metric in ("M-F", "C-F (edges)"):
+        table = _table(text, f"| {metric} (%), seed 1 | sequences | samples | " + " | ".join(METHODS) + " |")
+        want = road_breakdown(evals, kinds, metric, " seed 1")
+        assert [r[0] for r in table] == [r["group"] for r in want] == ["all", "city grid", "corridor", "flat ground",
+                                                                      "right-hand traffic"]
+        for row, r in zip(table, want):
+            assert row[3:] == [f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS]
+            assert row[3 + METHODS.index("PostMerge(3)")] == "–"
+    assert "| C-F (%), seed 1 |" not in text  # STSU's C-F: the first seed only
 
 
 def test_evaluations_from_before_a_metric_leave_its_claims_unmeasured():
