@@ -653,8 +653,11 @@ def stage_seconds(trained: dict, evals: dict, speed: dict, shipped: dict | None 
     evaluate += sum(c.get("eval_s", 0.0) for c in (plateau or {}).values())
     evaluate += sum(x.get("eval_s", 0.0) for x in later if x)
     bench = sum(v["bench_s"] for v in speed.values())
+    # The trainings' process CPU time (all cores; a paused run adds wall time, not CPU time): records from
+    # before it was kept count as 0.
+    cpu = sum(t.get("cpu_s") or 0.0 for t in trained.values())
     return {"train": round(train, 1), "evaluate": round(evaluate, 1), "speed": round(bench, 1),
-            "total": round(train + evaluate + bench, 1)}
+            "total": round(train + evaluate + bench, 1), "train_cpu": round(cpu, 1)}
 
 
 # Each claim: the comparisons (a, b, metric, margin, strict) that must all hold: a − b > margin (strict) or ≥ margin.
@@ -904,6 +907,8 @@ def edge_outcome_lines(outcomes: dict[str, dict] | None) -> list[str]:
              "than the 2.5 m gate from every lane); the last three are its false positives. Edges inside one lane "
              "(duplicates, or pieces of one lane) are ignored. The last column is the share of kept predictions "
              "within the gate of some lane: a prediction outside it makes every edge it has a false positive. "
+             "The shares say why edges fail; so few frames cannot rank the methods by the edges they find (the main "
+             "table's edge recall, on every test frame, does). "
              "Outcomes in % of the edges scored:", "",
              "| method | samples | edges scored | found | reversed | no edge | an end on no lane | inside one lane "
              "(ignored; a count) | kept predictions on a lane (% of kept) |", "|---|---|---|---|---|---|---|---|---|"]
@@ -1097,7 +1102,8 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                      f"{full_plateau} | {best} |")
     sec = result["seconds"]
     lines += ["", f"The whole run: {sec['total'] / 3600:.2f} h — training {sec['train'] / 60:.1f} min (validation "
-              f"included), evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
+              f"included; its processes' CPU time {sec.get('train_cpu', 0.0) / 3600:.2f} h over the machine's cores), "
+              f"evaluation {sec['evaluate'] / 60:.1f} min (rendering the test frames included), speed "
               f"{sec['speed'] / 60:.1f} min; summed over its invocations, work redone after an interruption counted once "
               f"({'within' if sec['total'] <= 12 * 3600 else '**over**'} the 12-hour budget)."]
     lines += ["", f"## Speed (ms per output, frames of 800×448, timed on {machine})", "",

@@ -93,9 +93,11 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert rows["stsu"][7].startswith("not measured: its only validation is at step 2") and rows["ours-ablation0"][7] == "–"
     sec = out["seconds"]
     assert sec["total"] >= sec["train"] > 0
-    whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*evaluation ([\d.]+) min .*speed ([\d.]+) min", text)
-    assert whole.groups() == (f"{sec['total'] / 3600:.2f}", f"{sec['train'] / 60:.1f}", f"{sec['evaluate'] / 60:.1f}",
-                              f"{sec['speed'] / 60:.1f}")
+    whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*CPU time ([\d.]+) h .*evaluation ([\d.]+) min "
+                      r".*speed ([\d.]+) min", text)
+    assert whole.groups() == (f"{sec['total'] / 3600:.2f}", f"{sec['train'] / 60:.1f}", f"{sec['train_cpu'] / 3600:.2f}",
+                              f"{sec['evaluate'] / 60:.1f}", f"{sec['speed'] / 60:.1f}")
+    assert sec["train_cpu"] == round(sum(t["cpu_s"] for t in out["trained"].values()), 1) > 0
     assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
     assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
     assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000
