@@ -97,7 +97,8 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
                       r".*speed ([\d.]+) min", text)
     assert whole.groups() == (f"{sec['total'] / 3600:.2f}", f"{sec['train'] / 60:.1f}", f"{sec['train_cpu'] / 3600:.2f}",
                               f"{sec['evaluate'] / 60:.1f}", f"{sec['speed'] / 60:.1f}")
-    assert sec["train_cpu"] == round(sum(t["cpu_s"] for t in out["trained"].values()), 1) > 0
+    trained = json.loads((record / "results.json").read_text())["trained"]
+    assert sec["train_cpu"] == round(sum(t["cpu_s"] for t in trained.values()), 1) > 0
     assert out["seconds"]["evaluate"] > 0 and out["seconds"]["speed"] > 0
     assert (tmp_path / "docs" / "img" / "ablation.png").stat().st_size > 10_000
     assert (tmp_path / "docs" / "img" / "paper-training.png").stat().st_size > 10_000
