@@ -757,18 +757,15 @@ def road_breakdown(evals: dict, kinds: dict[str, dict], metric: str, suffix: str
     ``suffix`` (one of :data:`SEED_SUFFIXES`) on each group of :data:`ROAD_GROUPS` that has test sequences, from
     the evaluations' per-sequence counters: per group ``group``, ``sequences``, ``samples`` and ``values``
     ({method: fraction}; a method not evaluated with that seed, or without per-sequence counters, is left out)."""
-    from lanegraph.metrics.edges import summarize_edge_counters
-    from lanegraph.metrics.stsu import summarize_counters
-
-    field, summarize, key_of = (("per_sequence_edges", summarize_edge_counters, "C-F") if metric == EDGES
-                                else ("per_sequence", summarize_counters, metric))
     rows = []
     for label, member in ROAD_GROUPS:
         names = sorted(n for n, k in kinds.items() if member(k))
         values, samples = {}, None
         for key in METHODS:
-            per = evals.get(key + suffix, {}).get(field, {})
-            if names and all(n in per for n in names):
+            # The same counters and summariser as the bootstrap's (None without per-sequence counters).
+            counters = _bootstrap_input(evals[key + suffix], metric) if key + suffix in evals else None
+            if counters and names and all(n in counters[0] for n in names):
+                per, summarize, key_of = counters
                 m = summarize(np.sum([per[n] for n in names], axis=0))
                 values[key], samples = m[key_of], m["samples"]
         if values:
