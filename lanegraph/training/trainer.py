@@ -169,6 +169,10 @@ class Trainer:
         self.criterion = build_loss(o)
         self.step = 0
         self.best: float | None = None  # the best validation M-F; None until a validation has run
+        # Seconds spent in run() up to self.step, carried through "last" so the log's time_s keeps counting
+        # across resumed runs instead of restarting at 0 with each one.
+        self.elapsed_s = 0.0
+        self._run_started: float | None = None
         self._orders: dict[int, list[int]] = {}
         self._epoch_length: int | None = None
 
@@ -301,8 +305,14 @@ class Trainer:
         if resumable:
             tensors = _optimizer_tensors(self.opt)
             tensors["rng/torch"] = torch.get_rng_state()
-        save_checkpoint(self.out / name, self.model, self.cfg, {"step": self.step, "best_M-F": self.best, **(extra_meta or {})},
+        save_checkpoint(self.out / name, self.model, self.cfg,
+                        {"step": self.step, "best_M-F": self.best, "elapsed_s": round(self._elapsed(), 2), **(extra_meta or {})},
                         tensors)
+
+    def _elapsed(self) -> float:
+        """Seconds of training up to now: those before this run() (resumed ones included) and this run()'s."""
+        running = 0.0 if self._run_started is None else time.time() - self._run_started
+        return self.elapsed_s + running
 
     def _keep_validated(self, val: dict) -> None:
         """This validation's weights as ``validated-STEP``; of the earlier ones only the one before stays."""
@@ -327,6 +337,8 @@ class Trainer:
         best = meta["metadata"].get("best_M-F")
         # Earlier releases saved -1.0 for "not validated yet": read as None, never shown as a score.
         self.best = None if best is None or float(best) < 0 else float(best)
+        # Checkpoints of earlier releases lack it: their resumed time_s start again at 0, as they used to.
+        self.elapsed_s = float(meta["metadata"].get("elapsed_s", 0.0))
         self._truncate_log()
         return True
 
@@ -376,7 +388,7 @@ class Trainer:
         log = (self.out / "log.jsonl").open("a", encoding="utf-8") if main else None
         cfg = self.cfg
         bar = tqdm(total=cfg.optim.steps, initial=self.step, disable=not (progress and main), file=sys.stderr, desc="train")
-        t0 = time.time()
+        self._run_started = time.time()
         end = cfg.optim.steps if stop_after is None else min(cfg.optim.steps, self.step + stop_after)
         batches = self.batches(self.step, end)
         try:
@@ -386,7 +398,7 @@ class Trainer:
                 bar.update(1)
                 bar.set_postfix(self.progress_postfix(stats["loss"]))
                 if main and (self.step % cfg.log_every == 0 or self.step == end):
-                    log.write(json.dumps({"step": self.step, "time_s": round(time.time() - t0, 2), **stats}) + "\n")
+                    log.write(json.dumps({"step": self.step, "time_s": round(self._elapsed(), 2), **stats}) + "\n")
                     log.flush()
                 if self.step % cfg.val_every == 0 or self.step == cfg.optim.steps:
                     if main:
@@ -403,6 +415,7 @@ class Trainer:
                 if self.step % cfg.checkpoint_every == 0 or self.step in (cfg.optim.steps, end):
                     self.save("last")
         finally:
+            self.elapsed_s, self._run_started = self._elapsed(), None
             batches.close()
             bar.close()
             if log is not None:

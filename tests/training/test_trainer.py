@@ -50,6 +50,25 @@ def test_a_stopped_and_resumed_run_continues_the_same_loss_curve(data, tmp_path)
     assert any("val" in r for r in log)
 
 
+def _times(out):
+    return [r["time_s"] for r in map(json.loads, (out / "log.jsonl").read_text().splitlines()) if "time_s" in r]
+
+
+def test_the_logs_time_counts_on_across_chunks_and_resumed_runs(data, tmp_path):
+    out = tmp_path / "run"
+    chunked = Trainer(_cfg(data, steps=6, checkpoint_every=2), out)
+    chunked.run(progress=False, stop_after=2)
+    chunked.run(progress=False, stop_after=2)  # the same trainer again, as the paper benchmark runs its chunks
+    assert read_checkpoint(out / "last.json")[0]["metadata"]["elapsed_s"] == pytest.approx(_times(out)[-1], abs=0.05)
+    resumed = Trainer(_cfg(data, steps=6, checkpoint_every=2), out)  # a fresh process
+    assert resumed.resume() and resumed.step == 4
+    resumed.run(progress=False)
+    times = _times(out)
+    assert len(times) == 6 and times == sorted(times)
+    # Each step takes time, so a restart at 0 would show as a step back; strictly rising rules it out.
+    assert all(b > a for a, b in zip(times, times[1:]))
+
+
 def test_the_weights_of_the_last_two_validations_are_kept_and_older_ones_removed(data, tmp_path):
     overrides = _overrides(data, steps=3, checkpoint_every=1)
     trainer = Trainer(load_config(None, [o for o in overrides if not o.startswith("val_every=")] + ["val_every=1"]),
