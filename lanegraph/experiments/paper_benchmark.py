@@ -22,6 +22,8 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
 3. time each model (ms per output for T = 1, 3, 5; streaming for Ours); score a main run's last two
    validations on every val frame (:mod:`lanegraph.experiments.plateau_check`); sort the predicted edges
    of STSU(1), PostMerge(3), STETR(3) and Ours(3) by outcome (:mod:`lanegraph.experiments.edge_outcomes`);
+   on the same frames, score the lanes PostMerge(3) extends as STSU alone predicted them and once merged
+   (:mod:`lanegraph.experiments.postmerge_extensions`);
 4. write ``docs/results.md`` (the table of docs/design.md §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
 
@@ -393,6 +395,8 @@ SHIPPED_RIVAL, SHIPPED_CHECK = "ours", "shipped-check.json"
 PLATEAU_CHECK = "plateau-check.json"  # the main runs' last two validations on every val frame (plateau_check)
 FAILURE_CASES, FAILURE_PICTURE = "failure-cases.json", "paper-failures.png"  # where Ours(3) trails STSU(1) most
 EDGE_OUTCOMES = "edge-outcomes.json"  # what each method's predicted edges are (edge_outcomes)
+# What PostMerge's merging does to the lanes it extends (postmerge_extensions), of the run named here.
+POSTMERGE_RUN, POSTMERGE_EXTENSIONS = "stsu", "postmerge-extensions.json"
 _SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
 
 
@@ -451,6 +455,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     plateau = json.loads(plateau_path.read_text()) if plateau_path.exists() else {}
     edges_path = record / EDGE_OUTCOMES
     edges = json.loads(edges_path.read_text()) if edges_path.exists() else {}
+    extensions_path = record / POSTMERGE_EXTENSIONS
+    extensions = json.loads(extensions_path.read_text()) if extensions_path.exists() else None
     val_seqs = []  # every val frame, for the plateau and shipped checks, rendered on first need
 
     def val_sequences() -> list:
@@ -510,6 +516,9 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             if key not in edges:
                 edges[key] = _edge_outcome(key, contender, run, test_sequences, settings, progress)
                 atomic_write_text(edges_path, json.dumps(edges, indent=1) + "\n")
+        if run.name == POSTMERGE_RUN and extensions is None:
+            extensions = _postmerge_extensions(checkpoint, run, test_sequences, settings, progress)
+            atomic_write_text(extensions_path, json.dumps(extensions, indent=1) + "\n")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
         # Every stage that needs the run's weights is recorded: what waited for them is no longer needed.
@@ -526,13 +535,15 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     failures = _failure_cases(trained, evals, kinds, settings, limit, seqs, record / FAILURE_CASES,
                               Path(plot).with_name(FAILURE_PICTURE))
     edges = {k: edges[k] for k, _, _ in _edge_outcome_tallies() if k in edges}
-    seconds = stage_seconds(trained, every_eval, speed, shipped, plateau, later=[failures, *edges.values()])
+    seconds = stage_seconds(trained, every_eval, speed, shipped, plateau,
+                            later=[failures, extensions, *edges.values()])
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
-              "plateau_check": plateau, "road_kinds": kinds, "failure_cases": failures, "edge_outcomes": edges}
+              "plateau_check": plateau, "road_kinds": kinds, "failure_cases": failures, "edge_outcomes": edges,
+              "postmerge_extensions": extensions}
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
@@ -606,6 +617,21 @@ def _edge_outcome(key: str, contender, run: Run, seqs: Callable[[], list], setti
                                "first ran"}
     print(f"bench paper: the predicted edges of {key}, by outcome", file=sys.stderr)
     return edge_outcomes(contender, seqs(), settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
+
+
+def _postmerge_extensions(checkpoint: str | None, run: Run, seqs: Callable[[], list], settings: PaperSettings,
+                          progress: bool) -> dict:
+    """What PostMerge(3) of ``run``'s single-frame model does to the lanes it extends, on the edge outcomes'
+    frames of every test sequence (``seqs()``, rendered only if needed), or ``{"unavailable": why}`` where the
+    run's weights are gone."""
+    from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE
+    from lanegraph.experiments.postmerge_extensions import extension_effects
+
+    if checkpoint is None:
+        return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage "
+                               "first ran"}
+    print("bench paper: what PostMerge(3) does to the lanes it extends", file=sys.stderr)
+    return extension_effects(checkpoint, seqs(), settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
 
 
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:
@@ -922,6 +948,37 @@ def edge_outcome_lines(outcomes: dict[str, dict] | None) -> list[str]:
     return lines
 
 
+def postmerge_extension_lines(tally: dict | None) -> list[str]:
+    """The document's section on what PostMerge(3) does to the lanes it extends ([] before it is measured)."""
+    if not tally:
+        return []
+    if "unavailable" in tally:
+        return ["", "## What PostMerge does to the lanes it extends", "", f"Not measured: {tally['unavailable']}."]
+    e = tally["extended"]
+    if not e:
+        return ["", "## What PostMerge does to the lanes it extends", "",
+                f"PostMerge(3) extended none of the {tally['lanes']} kept lanes of {tally['samples']} frames."]
+
+    def pct(key):
+        return f"{100 * tally[key] / e:.1f}"
+
+    outside = "points_outside_before", "points_outside_after"
+    return ["", "## What PostMerge does to the lanes it extends (seed 0)", "",
+            "PostMerge(3) keeps the reference frame's lanes and extends some of them with a piece another frame "
+            "predicted. On the edge outcomes' frames (`lanegraph.experiments.postmerge_extensions`), each extended "
+            "lane is scored by STSU's rules with that lane alone — as the reference frame predicted it and once "
+            "merged; the lanes PostMerge leaves alone are STSU(1)'s own, so these carry the whole difference. "
+            "Outside the view means outside the reference camera's view region (the target area within its field "
+            "of view), where the ground truth, clipped to it, has no lane. In %:", "",
+            "| frames | kept lanes | extended | precision: alone → merged | recall: alone → merged | "
+            "assigned to another lane once merged | points outside the view: alone → merged | mean length (m): "
+            "alone → merged |", "|---|---|---|---|---|---|---|---|",
+            f"| {tally['samples']} | {tally['lanes']} | {e} ({100 * e / tally['lanes']:.1f} %) | "
+            f"{pct('precision_before')} → {pct('precision_after')} | {pct('recall_before')} → {pct('recall_after')} | "
+            f"{pct('reassigned')} | {tally[outside[0]] / e:.1f} → {tally[outside[1]] / e:.1f} | "
+            f"{tally['length_before_m'] / e:.1f} → {tally['length_after_m'] / e:.1f} |"]
+
+
 def shipped_check_lines(check: dict | None) -> list[str]:
     """The document's section on the shipped checkpoint against the benchmark's Ours ([] before it is measured)."""
     if not check:
@@ -1039,6 +1096,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         lines.pop()
     lines += failure_case_lines(result.get("failure_cases"))
     lines += edge_outcome_lines(result.get("edge_outcomes"))
+    lines += postmerge_extension_lines(result.get("postmerge_extensions"))
     ablation = [(label, f" [{label}]") for label in [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
                 if f"Ours(3) [{label}]" in evals]
     if ablation:

@@ -121,8 +121,13 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert all(e["samples"] == min(FRAMES_PER_SEQUENCE, out["evaluations"]["STSU(1)"]["samples"]) for e in edges.values())
     rows = {r[0]: r for r in _table(text, "| method | samples | edges scored |")}
     assert list(rows) == list(edges) and rows["Ours(3)"][2] == str(edges["Ours(3)"]["predicted"] - edges["Ours(3)"]["inside"])
-    # Every stage's time is in the total, the drawing and the edge tally included.
-    assert sec["evaluate"] >= failures["eval_s"] + sum(e["eval_s"] for e in edges.values()) > 0
+    # What PostMerge(3) does to the lanes it extends, measured on the same frames with STSU's weights.
+    extensions = json.loads((record / "postmerge-extensions.json").read_text())
+    assert json.loads((record / "results.json").read_text())["postmerge_extensions"] == extensions
+    assert 0 < extensions["samples"] <= edges["PostMerge(3)"]["samples"] and extensions["lanes"] >= extensions["extended"] >= 0
+    assert "## What PostMerge does to the lanes it extends" in text
+    # Every stage's time is in the total, the drawing, the edge tally and PostMerge's extensions included.
+    assert sec["evaluate"] >= failures["eval_s"] + sum(e["eval_s"] for e in edges.values()) + extensions["eval_s"] > 0
     results = json.loads((record / "results.json").read_text())
     cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
     assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9
