@@ -23,7 +23,8 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
    validations on every val frame (:mod:`lanegraph.experiments.plateau_check`); sort the predicted edges
    of STSU(1), PostMerge(3), STETR(3) and Ours(3) by outcome (:mod:`lanegraph.experiments.edge_outcomes`);
    on the same frames, score the lanes PostMerge(3) extends as STSU alone predicted them and once merged
-   (:mod:`lanegraph.experiments.postmerge_extensions`);
+   (:mod:`lanegraph.experiments.postmerge_extensions`); evaluate seed 0's Ours(p0,f1) and Ours(p0,f2) again
+   with the frames 1.5 s apart, both future frames inside the offsets it trains with (:data:`FUTURE_FRAMES`);
 4. write ``docs/results.md`` (the table of docs/design.md §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``.
 
@@ -375,14 +376,15 @@ def _bootstrap_input(e: dict, metric: str):
 
 
 def _evaluate_grid(checkpoint: str, seqs: list, past: int, future: int, spacing_s: float, progress: bool,
-                   corners: bool = False, partial: Path | None = None) -> dict:
-    """Ours' grid of windows (or its corners) in one pass; ``partial`` keeps each finished test sequence's
-    predictions, so that an evaluation stopped with the session goes on (``evaluate_frame_grid``)."""
+                   corners: bool = False, partial: Path | None = None,
+                   windows: list[tuple[int, int]] | None = None) -> dict:
+    """Ours' grid of windows (or its corners, or only ``windows``) in one pass; ``partial`` keeps each finished
+    test sequence's predictions, so that an evaluation stopped with the session goes on (``evaluate_frame_grid``)."""
     from lanegraph.experiments.frame_ablation import evaluate_frame_grid
     from lanegraph.models.checkpoint import load_model
 
     model, _, meta = load_model(checkpoint)
-    windows = [(0, 0), (past, future)] if corners else None
+    windows = [(0, 0), (past, future)] if corners else windows
     identity = {"checkpoint": Path(checkpoint).name, "step": meta.get("step"), "val": meta.get("val")}
     grid, _ = evaluate_frame_grid(model, seqs, past, future, spacing_s, progress, per_sequence=True, windows=windows,
                                   partial=partial, identity=identity)
@@ -397,6 +399,10 @@ FAILURE_CASES, FAILURE_PICTURE = "failure-cases.json", "paper-failures.png"  # w
 EDGE_OUTCOMES = "edge-outcomes.json"  # what each method's predicted edges are (edge_outcomes)
 # What PostMerge's merging does to the lanes it extends (postmerge_extensions), of the run named here.
 POSTMERGE_RUN, POSTMERGE_EXTENSIONS = "stsu", "postmerge-extensions.json"
+# Whether a second future frame costs M-F because at 2 s spacing it lies at +4 s, beyond the ±3 s Ours trains
+# with, or because training never shows two future frames: seed 0's Ours(p0,f1) and Ours(p0,f2) once more
+# with the frames this far apart, both future frames then inside the trained offsets.
+FUTURE_FRAMES, FUTURE_SPACING_S = "future-frames.json", 1.5
 _SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
 
 
@@ -457,6 +463,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     edges = json.loads(edges_path.read_text()) if edges_path.exists() else {}
     extensions_path = record / POSTMERGE_EXTENSIONS
     extensions = json.loads(extensions_path.read_text()) if extensions_path.exists() else None
+    future_path = record / FUTURE_FRAMES
+    future = json.loads(future_path.read_text()) if future_path.exists() else None
     val_seqs = []  # every val frame, for the plateau and shipped checks, rendered on first need
 
     def val_sequences() -> list:
@@ -519,6 +527,10 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
         if run.name == POSTMERGE_RUN and extensions is None:
             extensions = _postmerge_extensions(checkpoint, run, test_sequences, settings, progress)
             atomic_write_text(extensions_path, json.dumps(extensions, indent=1) + "\n")
+        if run.name == SHIPPED_RIVAL and future is None:
+            future = _future_frames(checkpoint, run, test_sequences, record, progress)
+            atomic_write_text(future_path, json.dumps(future, indent=1) + "\n")
+            _drop_in_progress(record / IN_PROGRESS / f"{run.name}-future-frames")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
         # Every stage that needs the run's weights is recorded: what waited for them is no longer needed.
@@ -536,14 +548,14 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
                               Path(plot).with_name(FAILURE_PICTURE))
     edges = {k: edges[k] for k, _, _ in _edge_outcome_tallies() if k in edges}
     seconds = stage_seconds(trained, every_eval, speed, shipped, plateau,
-                            later=[failures, extensions, *edges.values()])
+                            later=[failures, extensions, future, *edges.values()])
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: _validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
               "plateau_check": plateau, "road_kinds": kinds, "failure_cases": failures, "edge_outcomes": edges,
-              "postmerge_extensions": extensions}
+              "postmerge_extensions": extensions, "future_frames": future}
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
@@ -632,6 +644,23 @@ def _postmerge_extensions(checkpoint: str | None, run: Run, seqs: Callable[[], l
                                "first ran"}
     print("bench paper: what PostMerge(3) does to the lanes it extends", file=sys.stderr)
     return extension_effects(checkpoint, seqs(), settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
+
+
+def _future_frames(checkpoint: str | None, run: Run, seqs: Callable[[], list], record: Path, progress: bool) -> dict:
+    """``run``'s Ours(p0,f1) and Ours(p0,f2) on every test frame (``seqs()``) with the frames
+    :data:`FUTURE_SPACING_S` apart (resumable from ``in-progress/NAME-future-frames``), or ``{"unavailable": why}``
+    where the run's weights are gone."""
+    if checkpoint is None:
+        return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage "
+                               "first ran"}
+    print(f"bench paper: {run.name}: Ours(p0,f1) and Ours(p0,f2) with frames {FUTURE_SPACING_S:g} s apart",
+          file=sys.stderr)
+    t0 = time.time()
+    grid = _evaluate_grid(checkpoint, seqs(), 0, 2, FUTURE_SPACING_S, progress, windows=[(0, 1), (0, 2)],
+                          partial=record / IN_PROGRESS / f"{run.name}-future-frames")
+    spent = time.time() - t0 + max(e.pop("earlier_s") for e in grid.values())
+    return {"spacing_s": FUTURE_SPACING_S, **{f"Ours(p{p},f{f})": e for (p, f), e in grid.items()},
+            "eval_s": round(spent, 1)}
 
 
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:
@@ -979,6 +1008,38 @@ def postmerge_extension_lines(tally: dict | None) -> list[str]:
             f"{tally['length_before_m'] / e:.1f} → {tally['length_after_m'] / e:.1f} |"]
 
 
+def future_frame_lines(future: dict | None, evals: dict, resamples: int = 2000) -> list[str]:
+    """The document's section on a second future frame at the test's spacing and inside the trained offsets
+    ([] before it is measured)."""
+    from lanegraph.metrics.bootstrap import paired_bootstrap
+
+    if not future:
+        return []
+    head = ["", "## A second future frame, inside the offsets Ours trains with (seed 0)", ""]
+    if "unavailable" in future:
+        return head + [f"Not measured: {future['unavailable']}."]
+    spacing = future["spacing_s"]
+    lines = head + [
+        f"Ours trains on windows of at most one past and one future frame, within ±3 s "
+        f"(`configs/paper-ours.yaml`). At the test's 2 s spacing the second future frame of Ours(p0,f2) is at "
+        f"+4 s, beyond that range; at {spacing:g} s both future frames ({spacing:g} and {2 * spacing:g} s) lie "
+        "inside it. The same checkpoint, every test frame; the difference f2 − f1 with its sequence-bootstrap "
+        "interval. In %:", "",
+        "| frames apart | Ours(p0,f1) M-F | Ours(p0,f2) M-F | f2 − f1 [95 % interval] | f2 − f1, mean over sequences "
+        "[95 % interval] |", "|---|---|---|---|---|"]
+    for label, f1, f2 in (("2 s (the test's)", evals.get("Ours(p0,f1)"), evals.get("Ours(p0,f2)")),
+                          (f"{spacing:g} s", future["Ours(p0,f1)"], future["Ours(p0,f2)"])):
+        if f1 is None or f2 is None:
+            continue
+        cells = [f"{100 * f1['M-F']:.2f}", f"{100 * f2['M-F']:.2f}"]
+        for metric in ("M-F", SEQ_MEAN):
+            (a, summarize, key), (b, _, _) = _bootstrap_input(f2, metric), _bootstrap_input(f1, metric)
+            boot = paired_bootstrap(a, b, key, 0.0, resamples, summarize=summarize)
+            cells.append(f"{100 * boot['difference']:+.2f} [{100 * boot['low']:+.2f}, {100 * boot['high']:+.2f}]")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def shipped_check_lines(check: dict | None) -> list[str]:
     """The document's section on the shipped checkpoint against the benchmark's Ours ([] before it is measured)."""
     if not check:
@@ -1097,6 +1158,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     lines += failure_case_lines(result.get("failure_cases"))
     lines += edge_outcome_lines(result.get("edge_outcomes"))
     lines += postmerge_extension_lines(result.get("postmerge_extensions"))
+    lines += future_frame_lines(result.get("future_frames"), evals)
     ablation = [(label, f" [{label}]") for label in [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
                 if f"Ours(3) [{label}]" in evals]
     if ablation:

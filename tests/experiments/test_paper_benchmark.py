@@ -126,8 +126,15 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert json.loads((record / "results.json").read_text())["postmerge_extensions"] == extensions
     assert 0 < extensions["samples"] <= edges["PostMerge(3)"]["samples"] and extensions["lanes"] >= extensions["extended"] >= 0
     assert "## What PostMerge does to the lanes it extends" in text
+    # Seed 0's Ours with two future frames inside the trained offsets: its two windows, every test frame.
+    future = json.loads((record / "future-frames.json").read_text())
+    assert future["spacing_s"] == 1.5 and future["Ours(p0,f2)"]["samples"] == every["Ours(p0,f2)"]["samples"]
+    assert future["Ours(p0,f1)"] != every["Ours(p0,f1)"]  # other frames: 1.5 s from the reference, not 2 s
+    rows = _table(text, "| frames apart | Ours(p0,f1) M-F |")
+    assert [r[0] for r in rows] == ["2 s (the test's)", "1.5 s"] and rows[1][2] == f"{100 * future['Ours(p0,f2)']['M-F']:.2f}"
     # Every stage's time is in the total, the drawing, the edge tally and PostMerge's extensions included.
-    assert sec["evaluate"] >= failures["eval_s"] + sum(e["eval_s"] for e in edges.values()) + extensions["eval_s"] > 0
+    assert sec["evaluate"] >= failures["eval_s"] + sum(e["eval_s"] for e in edges.values()) + extensions["eval_s"] \
+        + future["eval_s"] > 0
     results = json.loads((record / "results.json").read_text())
     cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
     assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9
@@ -553,3 +560,18 @@ def test_a_recorded_run_is_checked_against_the_whole_config_with_later_keys_at_t
         _same_config({"steps": 10, "config": older}, wanted, tmp_path / "training.json", "ours", "remedy")
     with pytest.raises(InputError, match="recorded without its config"):
         _same_config({"steps": 10}, wanted, tmp_path / "training.json", "ours", "remedy")
+
+
+def test_the_future_frame_section_compares_each_spacing_on_the_same_sequences():
+    from lanegraph.experiments.paper_benchmark import future_frame_lines
+
+    evals = _fake_evaluations()
+    future = {"spacing_s": 1.5, "Ours(p0,f1)": evals["Ours(p1,f1)"], "Ours(p0,f2)": evals["Ours(p0,f0)"], "eval_s": 1.0}
+    lines = future_frame_lines(future, evals, resamples=50)
+    rows = [[c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| 2 s") or l.startswith("| 1.5 s")]
+    # At 2 s the fake f2 has less noise than f1 (ahead); in the 1.5 s row f2 is the noisier (behind).
+    assert [r[0] for r in rows] == ["2 s (the test's)", "1.5 s"]
+    assert rows[0][3].startswith("+") and rows[1][3].startswith("-")
+    assert rows[1][1] == f"{100 * evals['Ours(p1,f1)']['M-F']:.2f}"
+    assert future_frame_lines(None, evals) == []
+    assert "Not measured: gone" in future_frame_lines({"unavailable": "gone"}, evals)[-1]
