@@ -542,6 +542,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
         evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
     kinds = road_kinds(settings.eval_split, limit)
+    val_kinds = road_kinds("val", 1 if settings.smoke else 50)  # the validation the main configs use
     _ablation_plot(evals, plot)
     _training_plot(record, tuple(trained), Path(plot).with_name("paper-training.png"), plateau)
     failures = _failure_cases(trained, evals, kinds, settings, limit, seqs, record / FAILURE_CASES,
@@ -554,7 +555,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
-              "plateau_check": plateau, "road_kinds": kinds, "failure_cases": failures, "edge_outcomes": edges,
+              "plateau_check": plateau, "road_kinds": kinds, "val_road_kinds": val_kinds, "failure_cases": failures, "edge_outcomes": edges,
               "postmerge_extensions": extensions, "future_frames": future}
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
@@ -805,6 +806,41 @@ def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
         out.append({"claim": claim, "holds": holds, "by_seed": by_seed, "settled": settled,
                     "numbers": "; ".join(texts) if len(texts) == 1 else " | ".join(texts), "comparisons": rows})
     return out
+
+
+def seed_spread_lines(checks: list[dict]) -> list[str]:
+    """The table of each comparison the claims make (:func:`paper_checks`) on seed 0 and seed 1 side by side with
+    the spread between the two ([] where no comparison has both seeds)."""
+    by_pair: dict[tuple, dict[str, float]] = {}
+    for c in checks:
+        for r in c["comparisons"]:
+            if r["difference"] is None:
+                continue
+            base = tuple(k.removesuffix(SEED_SUFFIXES[1]) for k in (r["a"], r["b"])) + (r["metric"], r["margin"])
+            by_pair.setdefault(base, {})[r["seed"]] = r["difference"]
+    both = {k: v for k, v in by_pair.items() if len(v) == 2}
+    if not both:
+        return []
+    lines = ["", "The same comparisons on each training seed (points; STETR's one model stands in both) and the "
+             "spread between the seeds, beside the margin each claim asks for:", "",
+             "| comparison | metric | margin | seed 0 | seed 1 | spread between seeds |", "|---|---|---|---|---|---|"]
+    for (a, b, metric, margin), d in both.items():
+        d0, d1 = (100 * d[k] for k in sorted(d))
+        lines.append(f"| {a} − {b} | {metric} | {100 * margin:g} | {d0:+.2f} | {d1:+.2f} | {abs(d0 - d1):.2f} |")
+    return lines
+
+
+def split_composition_lines(val: dict[str, dict] | None, test: dict[str, dict]) -> list[str]:
+    """The table of how many validation and test sequences each group of :data:`ROAD_GROUPS` has, then an
+    empty line ([] without the validation's kinds: a record from before they were kept)."""
+    if not val:
+        return []
+    lines = ["Validation, which chooses each run's checkpoint, and test hold the kinds of road in these numbers of "
+             "sequences:", "", "| sequences | " + " | ".join(label for label, _ in ROAD_GROUPS) + " |",
+             "|---|" + "---|" * len(ROAD_GROUPS)]
+    for name, kinds in (("validation", val), ("test", test)):
+        lines.append(f"| {name} | " + " | ".join(str(sum(map(member, kinds.values()))) for _, member in ROAD_GROUPS) + " |")
+    return lines + [""]
 
 
 def road_breakdown(evals: dict, kinds: dict[str, dict], metric: str, suffix: str = "") -> list[dict]:
@@ -1128,6 +1164,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
             settled = "yes, holds" if lo > m else ("yes, fails" if hi < m else "no")
             lines.append(f"| {r['a']} − {r['b']} | {r['metric']} | {m:g} | {100 * r['difference']:+.2f} | "
                          f"[{lo:+.2f}, {hi:+.2f}] | {100 * b['above_margin']:.0f} % | {settled} |")
+    lines += seed_spread_lines(checks)
     lines += ["", "## Behind the numbers", "",
               "M-F's precision and recall (means over the thresholds), C-F's precision and recall, and the strict "
               "one-to-one variant (docs/metrics.md), in %:", "",
@@ -1143,6 +1180,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
                   "Each method's numbers on the test sequences of each kind (sums of their per-sequence counters; "
                   "`lanegraph.data.synthetic_splits.road_kinds`), seed 0 first, then seed 1 (STETR has one seed). Rolling "
                   "terrain is where the flat-ground warp is off; a group of a few sequences is noisy.", ""]
+        lines += split_composition_lines(result.get("val_road_kinds"), result["road_kinds"])
         # STSU's C-F for the first seed only: the claims rest on C-F (edges), which both seeds show.
         for metric, suffix in (("M-F", ""), ("C-F", ""), (EDGES, ""), ("M-F", SEED_SUFFIXES[1]), (EDGES, SEED_SUFFIXES[1])):
             rows = road_breakdown(evals, result["road_kinds"], metric, suffix)

@@ -126,6 +126,9 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert json.loads((record / "results.json").read_text())["postmerge_extensions"] == extensions
     assert 0 < extensions["samples"] <= edges["PostMerge(3)"]["samples"] and extensions["lanes"] >= extensions["extended"] >= 0
     assert "## What PostMerge does to the lanes it extends" in text
+    # The kinds of road of the validation that chose the checkpoints beside the test's (one sequence each here).
+    split_rows = {r[0]: r[1] for r in _table(text, "| sequences | all |")}
+    assert split_rows == {"validation": "1", "test": "1"}
     # Seed 0's Ours with two future frames inside the trained offsets: its two windows, every test frame.
     future = json.loads((record / "future-frames.json").read_text())
     assert future["spacing_s"] == 1.5 and future["Ours(p0,f2)"]["samples"] == every["Ours(p0,f2)"]["samples"]
@@ -575,3 +578,36 @@ def test_the_future_frame_section_compares_each_spacing_on_the_same_sequences():
     assert rows[1][1] == f"{100 * evals['Ours(p1,f1)']['M-F']:.2f}"
     assert future_frame_lines(None, evals) == []
     assert "Not measured: gone" in future_frame_lines({"unavailable": "gone"}, evals)[-1]
+
+
+def test_the_split_composition_counts_each_kind_of_road_in_both_splits():
+    from lanegraph.experiments.paper_benchmark import ROAD_GROUPS, split_composition_lines
+
+    kind = lambda layout, rolling=False, left=False: {"layout": layout, "rolling": rolling, "left_hand": left}
+    val = {"a": kind("grid"), "b": kind("corridor", rolling=True), "c": kind("roundabout", left=True)}
+    test = {"d": kind("grid"), "e": kind("grid", rolling=True)}
+    lines = split_composition_lines(val, test)
+    header = [c.strip() for c in lines[2].strip("|").split("|")]
+    rows = {r[0]: dict(zip(header[1:], map(int, r[1:]))) for r in
+            ([c.strip() for c in l.strip("|").split("|")] for l in lines[4:6])}
+    assert header[1:] == [label for label, _ in ROAD_GROUPS]
+    assert rows["validation"] == {"all": 3, "city grid": 1, "corridor": 1, "roundabout": 1, "flat ground": 2,
+                                  "rolling terrain": 1, "right-hand traffic": 2, "left-hand traffic": 1}
+    assert rows["test"]["city grid"] == 2 and rows["test"]["roundabout"] == 0 and rows["test"]["rolling terrain"] == 1
+    assert lines[-1] == "" and split_composition_lines(None, test) == []
+
+
+def test_each_comparison_is_shown_on_both_seeds_with_their_spread():
+    from lanegraph.experiments.paper_benchmark import paper_checks, seed_spread_lines
+
+    evals = _fake_evaluations()
+    assert seed_spread_lines(paper_checks(evals, resamples=10)) == []  # one seed: nothing side by side
+    seed1 = _fake_evaluations()
+    seed1["Ours(3)"] = seed1["Ours(p0,f0)"]  # on seed 1 Ours(3) is no better than Ours(1)
+    for key in ("STSU(1)", "PostMerge(3)", "Ours(1)", "Ours(3)") + tuple(f"Ours(p{p},f{f})" for p in range(3) for f in range(3)):
+        evals[key + " seed 1"] = seed1[key]
+    lines = seed_spread_lines(paper_checks(evals, resamples=10))
+    rows = {(r[0], r[1]): r for r in ([c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| "))}
+    d0 = 100 * (evals["Ours(3)"]["M-F"] - evals["Ours(1)"]["M-F"])
+    assert rows[("Ours(3) − Ours(1)", "M-F")][3:] == [f"{d0:+.2f}", "+0.00", f"{abs(d0):.2f}"]
+    assert ("STETR(3) − STSU(1)", "C-F") in rows  # STETR's one model in both pairings
