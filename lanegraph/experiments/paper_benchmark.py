@@ -626,10 +626,14 @@ def _edge_outcome(key: str, contender, run: Run, seqs: Callable[[], list], setti
     from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE, edge_outcomes
 
     if contender is None:
-        return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage "
-                               "first ran"}
+        return _unavailable(run)
     print(f"bench paper: the predicted edges of {key}, by outcome", file=sys.stderr)
     return edge_outcomes(contender, seqs(), settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
+
+
+def _unavailable(run: Run) -> dict:
+    """What a later stage records for a run whose weights were gone when it first ran."""
+    return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage first ran"}
 
 
 def _postmerge_extensions(checkpoint: str | None, run: Run, seqs: Callable[[], list], settings: PaperSettings,
@@ -641,8 +645,7 @@ def _postmerge_extensions(checkpoint: str | None, run: Run, seqs: Callable[[], l
     from lanegraph.experiments.postmerge_extensions import extension_effects
 
     if checkpoint is None:
-        return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage "
-                               "first ran"}
+        return _unavailable(run)
     print("bench paper: what PostMerge(3) does to the lanes it extends", file=sys.stderr)
     return extension_effects(checkpoint, seqs(), settings.spacing_s, FRAMES_PER_SEQUENCE, progress)
 
@@ -652,8 +655,7 @@ def _future_frames(checkpoint: str | None, run: Run, seqs: Callable[[], list], r
     :data:`FUTURE_SPACING_S` apart (resumable from ``in-progress/NAME-future-frames``), or ``{"unavailable": why}``
     where the run's weights are gone."""
     if checkpoint is None:
-        return {"unavailable": f"{run.name}'s weights are not kept in the record and were gone when this stage "
-                               "first ran"}
+        return _unavailable(run)
     print(f"bench paper: {run.name}: Ours(p0,f1) and Ours(p0,f2) with frames {FUTURE_SPACING_S:g} s apart",
           file=sys.stderr)
     t0 = time.time()
