@@ -1,7 +1,7 @@
 # Ours for `lanegraph bench paper`: the architecture of configs/synthetic.yaml (the shipped model's first
 # stage) trained as the paper trains it — a random 1 to 3 frames per sample within ±3 s, unseen BEV tokens
 # masked — for 18,000 samples from 900 scenes, validated on all 50 val sequences. The benchmark's ablation
-# rows turn random_frames, mask_unseen and the ±3 s window off again (paper_benchmark.RUNS).
+# rows turn random_frames, mask_unseen and the ±3 s window off again (paper_plan.ABLATION_ROWS).
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours

@@ -1,6 +1,6 @@
 # Ours on the synthetic benchmark, sized for CPU training: the first stage of the shipped
-# model (lanegraph/shipped/synthetic; then configs/synthetic-finetune.yaml and configs/synthetic-assoc.yaml) and Ours in
-# `lanegraph bench paper` (for 2,000 steps, validated every 500: paper_benchmark.PAPER_OVERRIDES).
+# model (lanegraph/shipped/synthetic; then configs/synthetic-finetune.yaml and configs/synthetic-assoc.yaml).
+# `lanegraph bench paper` trains the same architecture from configs/paper-ours.yaml.
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours

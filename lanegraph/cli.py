@@ -485,11 +485,8 @@ def paper_paths(out: str | None, record: str | None, markdown: str | None, smoke
 
 
 def _bench_paper(args: argparse.Namespace) -> dict:
-    from lanegraph.experiments.paper_benchmark import (
-        METHODS,
-        PaperSettings,
-        run_paper_benchmark,
-    )
+    from lanegraph.experiments.paper_benchmark import run_paper_benchmark
+    from lanegraph.experiments.paper_plan import METHODS, PaperSettings
 
     command = "lanegraph bench paper" + (" --smoke" if args.smoke else "") + (
         f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (

@@ -7,37 +7,7 @@ import subprocess
 import sys
 
 from lanegraph.experiments.edge_outcomes import FRAMES_PER_SEQUENCE
-
-
-def _table(text: str, header: str) -> list[list[str]]:
-    """The rows (cells, stripped) of the Markdown table whose header line starts with ``header``."""
-    lines = text.splitlines()
-    starts = [k for k, line in enumerate(lines) if line.startswith(header)]
-    assert len(starts) == 1, (header, len(starts))
-    rows = []
-    for line in lines[starts[0] + 2:]:  # past the header and its |---| line
-        if not line.startswith("|"):
-            break
-        rows.append([c.strip() for c in line.strip().strip("|").split("|")])
-    return rows
-
-
-def _check_method_tables(text: str, evals: dict) -> None:
-    """The document's two tables of methods show each evaluation's own numbers (%, 2 decimals)."""
-    from lanegraph.experiments.paper_benchmark import METHODS, PAPER
-
-    main = _table(text, "| Method | Frames | M-F |")
-    assert [(r[0], r[1]) for r in main] == [(m.split("(")[0], m[m.index("(") + 1:-1]) for m in METHODS]
-    for row, key in zip(main, METHODS):
-        e = evals[key]
-        assert row[2:5] == [f"{100 * e[k]:.2f}" for k in ("M-F", "Detect", "C-F")], key
-        assert [float(v) for v in row[5:8]] == list(PAPER[key]), key
-        assert row[8:] == [f"{100 * x:.2f}" for x in (e["edges"]["C-F"], e["edges"]["C-R"], e["sequence_mean"]["M-F"])]
-    behind = _table(text, "| Method | Frames | precision |")
-    for row, key in zip(behind, METHODS):
-        e = evals[key]
-        assert row[2:6] == [f"{100 * e[k]:.2f}" for k in ("mean_precision", "mean_recall", "C-P", "C-R")], key
-        assert row[6:] == [f"{100 * e['strict'][k]:.2f}" for k in ("M-F", "Detect", "C-F")], key
+from paper_evaluations import check_method_tables, markdown_table
 
 
 def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
@@ -61,16 +31,16 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert every["Ours(1)"] == every["Ours(p0,f0)"] == out["evaluations"]["Ours(1)"]
     assert every["Ours(3)"] == every["Ours(p1,f1)"] == out["evaluations"]["Ours(3)"]
     text = doc.read_text()
-    _check_method_tables(text, out["evaluations"])
-    seed1 = _table(text, "| Method, seed 1 | Frames |")
+    check_method_tables(text, out["evaluations"])
+    seed1 = markdown_table(text, "| Method, seed 1 | Frames |")
     assert [r[0] for r in seed1] == ["STSU", "PostMerge", "Ours", "Ours"]  # STETR is trained with one seed
     for row, key in zip(seed1, ("STSU(1)", "PostMerge(3)", "Ours(1)", "Ours(3)")):
         e, e0 = every[key + " seed 1"], every[key]
         assert row[2] == f"{100 * e['M-F']:.2f}" and row[7] == f"{100 * (e['M-F'] - e0['M-F']):+.2f}", key
-    ablation = _table(text, "| training | Ours(1) M-F |")
+    ablation = markdown_table(text, "| training | Ours(1) M-F |")
     assert [r[0] for r in ablation] == ["base", "+ frame dropout", "+ masking", "+ offsets", "+ offsets, without the speed-ups"]
     assert ablation[0][2] == f"{100 * every['Ours(3) [base]']['M-F']:.2f}"
-    claims = {r[0]: r[1] for r in _table(text, "| claim | holds |")}
+    claims = {r[0]: r[1] for r in markdown_table(text, "| claim | holds |")}
     assert claims == {c["claim"]: "yes" if c["holds"] else "**no**" for c in results_json_checks(every)}
     assert "**Smoke run:" in text  # the numbers are flagged as a pipeline check
     # The shipped checkpoint against the run's Ours on val: the real model beats a smoke run's tiny one.
@@ -79,17 +49,17 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert check["shipped"]["Ours(3)"]["M-F"] > check["benchmark"]["Ours(3)"]["M-F"]
     assert check["shipped"]["Ours(1)"]["samples"] == check["benchmark"]["Ours(3)"]["samples"] > 0
     assert check["shipped"]["Ours(1)"] != check["shipped"]["Ours(3)"]
-    shipped_rows = _table(text, "| checkpoint | Ours(1) M-F |")
+    shipped_rows = markdown_table(text, "| checkpoint | Ours(1) M-F |")
     assert [r[0] for r in shipped_rows] == ["this run's Ours", "shipped"]
     assert shipped_rows[1][1:3] == [f"{100 * check['shipped'][k]['M-F']:.2f}" for k in ("Ours(1)", "Ours(3)")]
     assert "does **not** beat the shipped checkpoint" in text
     # The main runs' plateau check: a smoke run validates at its end only, so there is no pair to score again.
-    from lanegraph.experiments.paper_benchmark import RUNS
+    from lanegraph.experiments.paper_plan import RUNS
 
     plateau = json.loads((record / "plateau-check.json").read_text())
     assert list(plateau) == [r.name for r in RUNS if r.group == "main"] == ["stsu-seed1", "stsu", "ours-seed1", "ours", "stetr"]
     assert all("its only validation is at step 2" in c["unavailable"] for c in plateau.values())
-    rows = {r[0]: r for r in _table(text, "| run | steps | samples |")}
+    rows = {r[0]: r for r in markdown_table(text, "| run | steps | samples |")}
     assert rows["stsu"][7].startswith("not measured: its only validation is at step 2") and rows["ours-ablation0"][7] == "–"
     sec = out["seconds"]
     assert sec["total"] >= sec["train"] > 0
@@ -110,7 +80,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert [c["sequence"] for c in cases] == list(out["evaluations"]["STSU(1)"]["per_sequence"])
     assert cases[0]["sample_id"].startswith(cases[0]["sequence"] + "/")
     assert (tmp_path / "docs" / "img" / "paper-failures.png").stat().st_size > 10_000
-    row = _table(text, "| road | sequence |")[0]
+    row = markdown_table(text, "| road | sequence |")[0]
     assert row[1] == cases[0]["sequence"] and row[3] == cases[0]["sample_id"]
     # What each method's predicted edges are: every method and the second seed's, on the frames tallied.
     # Each is tallied right after its run's evaluation (the record's order), the document in the methods' order.
@@ -119,7 +89,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
                            "Ours(3) seed 1"]
     assert json.loads((record / "edge-outcomes.json").read_text()) == edges
     assert all(e["samples"] == min(FRAMES_PER_SEQUENCE, out["evaluations"]["STSU(1)"]["samples"]) for e in edges.values())
-    rows = {r[0]: r for r in _table(text, "| method | samples | edges scored |")}
+    rows = {r[0]: r for r in markdown_table(text, "| method | samples | edges scored |")}
     assert list(rows) == list(edges) and rows["Ours(3)"][2] == str(edges["Ours(3)"]["predicted"] - edges["Ours(3)"]["inside"])
     # What PostMerge(3) does to the lanes it extends, measured on the same frames with STSU's weights.
     extensions = json.loads((record / "postmerge-extensions.json").read_text())
@@ -127,13 +97,13 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert 0 < extensions["samples"] <= edges["PostMerge(3)"]["samples"] and extensions["lanes"] >= extensions["extended"] >= 0
     assert "## What PostMerge does to the lanes it extends" in text
     # The kinds of road of the validation that chose the checkpoints beside the test's (one sequence each here).
-    split_rows = {r[0]: r[1] for r in _table(text, "| sequences | all |")}
+    split_rows = {r[0]: r[1] for r in markdown_table(text, "| sequences | all |")}
     assert split_rows == {"validation": "1", "test": "1"}
     # Seed 0's Ours with two future frames inside the trained offsets: its two windows, every test frame.
     future = json.loads((record / "future-frames.json").read_text())
     assert future["spacing_s"] == 1.5 and future["Ours(p0,f2)"]["samples"] == every["Ours(p0,f2)"]["samples"]
     assert future["Ours(p0,f1)"] != every["Ours(p0,f1)"]  # other frames: 1.5 s from the reference, not 2 s
-    rows = _table(text, "| frames apart | Ours(p0,f1) M-F |")
+    rows = markdown_table(text, "| frames apart | Ours(p0,f1) M-F |")
     assert [r[0] for r in rows] == ["2 s (the test's)", "1.5 s"] and rows[1][2] == f"{100 * future['Ours(p0,f2)']['M-F']:.2f}"
     # Every stage's time is in the total, the drawing, the edge tally and PostMerge's extensions included.
     assert sec["evaluate"] >= failures["eval_s"] + sum(e["eval_s"] for e in edges.values()) + extensions["eval_s"] \
@@ -226,107 +196,9 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
 
 
 def results_json_checks(evals: dict) -> list[dict]:
-    from lanegraph.experiments.paper_benchmark import paper_checks
+    from lanegraph.experiments.paper_claims import paper_checks
 
     return paper_checks(evals, resamples=10)  # holds and numbers do not depend on the resamples
-
-
-def _fake_evaluations():
-    """Evaluations of known order: lower noise scores higher on every metric."""
-    import dataclasses
-
-    from lanegraph.experiments.paper_benchmark import _metrics
-    from lanegraph.experiments.speed import random_lane_graphs
-    from lanegraph.metrics.score import score_graphs
-
-    def ev(noise_m, edge_scale=1.0):
-        gts, _ = random_lane_graphs(16, lanes=6, seed=2)
-        _, preds = random_lane_graphs(16, lanes=6, seed=2, noise_m=noise_m)
-        preds = [dataclasses.replace(g, edge_scores=edge_scale * g.edge_scores) for g in preds]
-        name = lambda graphs: [dataclasses.replace(g, sample_id=f"seq{k % 4}/{k}") for k, g in enumerate(graphs)]
-        return _metrics(score_graphs(name(gts), name(preds), per_sequence=True))
-
-    # STETR keeps fewer edges than STSU (all scores halved), so fewer connections are found: a failing claim.
-    evals = {"STSU(1)": ev(1.0), "PostMerge(3)": ev(0.9), "STETR(3)": ev(1.0, edge_scale=0.5)}
-    for p in range(3):
-        for f in range(3):
-            evals[f"Ours(p{p},f{f})"] = ev(0.6 - 0.1 * f - 0.02 * p)
-    evals["Ours(1)"], evals["Ours(3)"] = evals["Ours(p0,f0)"], evals["Ours(p1,f1)"]
-    return evals
-
-
-def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept():
-    from pathlib import Path
-
-    from lanegraph.experiments.paper_benchmark import (
-        HAND_WRITTEN,
-        hand_written_part,
-        paper_checks,
-        results_markdown,
-    )
-
-    evals = _fake_evaluations()
-    checks = {c["claim"]: c for c in paper_checks(evals, resamples=200)}
-    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"]
-    assert not checks["STETR(3) > STSU(1) in C-F"]["holds"]
-    assert checks["in the ablation, adding future frames raises M-F"]["holds"]
-    stetr = checks["STETR(3) > STSU(1) in C-F"]["comparisons"][0]
-    assert stetr["difference"] < 0 and stetr["bootstrap"]["low"] <= stetr["difference"] <= stetr["bootstrap"]["high"]
-    assert len(checks["in the ablation, adding future frames raises M-F"]["comparisons"]) == 6
-    result = {"evaluations": evals, "speed": {}, "trained": {"stsu": {"steps": 1, "train_s": 60.0}},
-              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
-              "seconds": {"total": 100.0, "train": 60.0, "evaluate": 30.0, "speed": 10.0}}
-    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
-    _check_method_tables(text, evals)
-    assert "Smoke run" not in text
-    full = paper_checks(evals)  # as the document computes them (2,000 resamples, fixed seed)
-    findings = _table(text, "| claim | holds |")
-    assert findings == [[c["claim"], "yes" if c["holds"] else "**no**", f"seed 0: {'yes' if c['holds'] else 'no'}",
-                         "yes" if c["settled"] else "no", c["numbers"]] for c in full]
-    assert findings[3][:2] == ["STETR(3) > STSU(1) in C-F", "**no**"] and findings[0][1] == "yes"
-    assert findings[0][4] == " / ".join(f"{100 * evals[k]['M-F']:.2f}" for k in ("Ours(3)", "Ours(1)", "STSU(1)"))
-    # One row per comparison: the difference, its interval and whether it is settled, in points.
-    rows = _table(text, "| comparison | metric | margin |")
-    comparisons = [r for c in full for r in c["comparisons"]]
-    assert len(rows) == len(comparisons) == 18  # the paper's 11, then sequence means, C-F (edges) and the target
-    for row, r in zip(rows, comparisons):
-        b = r["bootstrap"]
-        assert row[:3] == [f"{r['a']} − {r['b']}", r["metric"], f"{100 * r['margin']:g}"]
-        assert row[3] == f"{100 * r['difference']:+.2f}" and row[4] == f"[{100 * b['low']:+.2f}, {100 * b['high']:+.2f}]"
-        assert row[5] == f"{100 * b['above_margin']:.0f} %"
-        lo, hi, m = 100 * b["low"], 100 * b["high"], 100 * r["margin"]
-        assert row[6] == ("yes, holds" if lo > m else "yes, fails" if hi < m else "no")
-    stetr_row = rows[[k for k, r in enumerate(comparisons) if r["a"] == "STETR(3)"][0]]
-    assert stetr_row[:3] == ["STETR(3) − STSU(1)", "C-F", "0"] and float(stetr_row[3]) < 0
-    assert re.search(r"paired bootstrap over the (\d+) test sequences", text).group(1) == "4"
-    edges = checks["STETR(3) > STSU(1) in C-F (edges)"]["comparisons"][0]
-    assert edges["difference"] == evals["STETR(3)"]["edges"]["C-F"] - evals["STSU(1)"]["edges"]["C-F"]
-    assert edges["bootstrap"]["low"] <= edges["difference"] <= edges["bootstrap"]["high"]
-    assert hand_written_part(text) == "" and HAND_WRITTEN not in text
-    prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
-    assert hand_written_part(text + "\n" + prose) == "\n" + prose
-
-
-def test_a_claim_holds_only_if_it_holds_on_both_seeds_and_stetr_stands_in_both_pairings():
-    from lanegraph.experiments.paper_benchmark import paper_checks
-
-    evals = _fake_evaluations()
-    one_seed = {c["claim"]: c for c in paper_checks(evals, resamples=50)}
-    for key in ("STSU(1)", "PostMerge(3)", "Ours(1)", "Ours(3)") + tuple(f"Ours(p{p},f{f})" for p in range(3) for f in range(3)):
-        evals[key + " seed 1"] = evals[key]
-    # Seed 1 of Ours(3) falls behind its Ours(1): the M-F ordering then fails on that seed, hence overall.
-    evals["Ours(3) seed 1"] = evals["Ours(p1,f1) seed 1"] = evals["STSU(1)"]
-    checks = {c["claim"]: c for c in paper_checks(evals, resamples=50)}
-    order = checks["Ours(3) > Ours(1) > STSU(1) in M-F"]
-    assert one_seed["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"]
-    assert order["by_seed"] == {"seed 0": True, "seed 1": False} and order["holds"] is False
-    assert {r["seed"] for r in order["comparisons"]} == {"seed 0", "seed 1"}
-    assert order["comparisons"][2]["a"] == "Ours(3) seed 1" and "seed 1: " in order["numbers"]
-    stetr = checks["STETR(3) > STSU(1) in C-F"]  # one STETR model, compared with both STSU seeds
-    assert [(r["a"], r["b"]) for r in stetr["comparisons"]] == [("STETR(3)", "STSU(1)"), ("STETR(3)", "STSU(1) seed 1")]
-    # A verdict that holds on both seeds is settled only if every interval of both clears the margin.
-    pm = checks["PostMerge(3) ≥ STSU(1) in M-F"]
-    assert pm["settled"] == all(r["bootstrap"]["low"] > r["margin"] for r in pm["comparisons"]) or not pm["holds"]
 
 
 def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder(tiny_dataset, tmp_path):
@@ -399,154 +271,6 @@ def test_a_model_trained_on_another_schedule_is_refused_not_mixed_in(tmp_path):
     assert not (record / "training.json").exists()
 
 
-def test_the_full_run_gives_every_main_model_12000_samples_from_600_scenes_and_the_ablation_one_budget():
-    from pathlib import Path
-
-    from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, SceneGroupedSampler
-    from lanegraph.data.synthetic_splits import benchmark_sequences
-    from lanegraph.config import config_to_dict
-    from lanegraph.experiments.paper_benchmark import ABLATION_ROWS, RUNS, paper_configs, run_config
-
-    configs = paper_configs(Path(__file__).resolve().parents[2] / "configs")  # the repository's configs/
-    cfgs = {run.name: run_config(run, configs) for run in RUNS}
-    main = [r.name for r in RUNS if r.group == "main"]
-    assert sorted(main) == ["ours", "ours-seed1", "stetr", "stsu", "stsu-seed1"]
-    for name in main:
-        c = cfgs[name]
-        assert c.optim.steps * c.optim.batch_size >= 12_000 and c.val_every == c.optim.steps // 4, name
-        # The scenes the first 12,000 samples of the order visit (read off the order, nothing built).
-        train = LaneGraphDataset(benchmark_sequences("train"), FrameSampling(0, 0))
-        order = list(SceneGroupedSampler(train, c.seed, c.data.scenes_at_once, c.data.samples_per_scene))
-        assert len({train.index[i][0] for i in order[:12_000]}) >= 600, name
-        assert c.data.val_limit is None and c.data.val_frames_per_sequence, name  # all 50 val sequences
-    assert len({(c.optim.lr, c.optim.batch_size, c.optim.warmup_steps, c.optim.steps) for n, c in cfgs.items()
-                if n in main}) == 1
-    assert {cfgs[n].seed for n in main} == {0, 1}
-    ablation = [cfgs[r.name] for r in RUNS if r.group == "ablation"]
-    assert len(ablation) == len(ABLATION_ROWS) == 4
-    assert {c.optim.steps * c.optim.batch_size for c in ablation} == {6000}
-    flags = [(c.data.random_frames, c.model.mask_unseen, c.data.window_s) for c in ablation]
-    assert flags == [(False, False, 2.0), (True, False, 2.0), (True, True, 2.0), (True, True, 3.0)]
-    assert flags[-1] == (cfgs["ours"].data.random_frames, cfgs["ours"].model.mask_unseen, cfgs["ours"].data.window_s)
-    # The speed check: the last ablation row with the speed-ups off, nothing else changed.
-    check = [r for r in RUNS if r.group == "speed check"]
-    assert len(check) == 1
-    slow, fast = config_to_dict(cfgs[check[0].name]), config_to_dict(ablation[-1])
-    assert (slow["model"]["frozen_stem"], slow["model"]["attention_dropout"]) == (False, None)
-    assert (fast["model"]["frozen_stem"], fast["model"]["attention_dropout"]) == (True, 0.0)
-    slow["model"].update(frozen_stem=True, attention_dropout=0.0)
-    assert slow == fast
-
-
-def test_road_breakdown_sums_the_sequences_of_each_kind():
-    from pathlib import Path
-
-    from lanegraph.experiments.paper_benchmark import results_markdown, road_breakdown
-    from lanegraph.metrics.edges import summarize_edge_counters
-    from lanegraph.metrics.stsu import summarize_counters
-
-    evals = _fake_evaluations()
-    kinds = {"seq0": {"layout": "grid", "left_hand": False, "rolling": True},
-             "seq1": {"layout": "grid", "left_hand": True, "rolling": False},
-             "seq2": {"layout": "roundabout", "left_hand": False, "rolling": False},
-             "seq3": {"layout": "roundabout", "left_hand": False, "rolling": False}}
-    rows = {r["group"]: r for r in road_breakdown(evals, kinds, "M-F")}
-    assert "corridor" not in rows  # no sequence of that kind: no row
-    assert rows["all"]["sequences"] == 4 and rows["all"]["samples"] == evals["STSU(1)"]["samples"]
-    for key in ("STSU(1)", "Ours(3)"):
-        assert abs(rows["all"]["values"][key] - evals[key]["M-F"]) < 1e-12
-        alone = summarize_counters(evals[key]["per_sequence"]["seq0"])["M-F"]
-        assert rows["rolling terrain"]["values"][key] == alone and rows["rolling terrain"]["sequences"] == 1
-    assert rows["city grid"]["sequences"] == 2 and rows["left-hand traffic"]["sequences"] == 1
-    # An evaluation without per-sequence counters is left out of the breakdown, not guessed.
-    del evals["STETR(3)"]["per_sequence"], evals["STETR(3)"]["per_sequence_edges"]
-    assert "STETR(3)" not in road_breakdown(evals, kinds, "C-F")[0]["values"]
-    assert "STETR(3)" not in road_breakdown(evals, kinds, "C-F (edges)")[0]["values"]
-    result = {"evaluations": evals, "speed": {}, "trained": {}, "road_kinds": kinds,
-              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
-              "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
-    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
-    from lanegraph.experiments.paper_benchmark import METHODS
-
-    for metric in ("M-F", "C-F", "C-F (edges)"):
-        table = _table(text, f"| {metric} (%) | sequences | samples | " + " | ".join(METHODS) + " |")
-        want = road_breakdown(evals, kinds, metric)
-        assert [r[0] for r in table] == [r["group"] for r in want]
-        assert [r[0] for r in table] == ["all", "city grid", "roundabout", "flat ground", "rolling terrain",
-                                         "right-hand traffic", "left-hand traffic"]
-        for row, r in zip(table, want):
-            assert row[1:3] == [str(r["sequences"]), str(r["samples"])]
-            assert row[3:] == [f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS]
-            assert row[3 + METHODS.index("STETR(3)")] == "–"  # no per-sequence counters: not guessed
-        rolling = table[4]
-        alone = (summarize_edge_counters(evals["STSU(1)"]["per_sequence_edges"]["seq0"])["C-F"] if metric == "C-F (edges)"
-                 else summarize_counters(evals["STSU(1)"]["per_sequence"]["seq0"])[metric])
-        assert rolling[1] == "1" and rolling[3] == f"{100 * alone:.2f}"
-    # No method was trained with a second seed: no seed-1 table.
-    assert ", seed 1 | sequences" not in text
-
-
-def test_road_breakdown_counts_real_edges_and_keeps_the_seeds_apart():
-    from pathlib import Path
-
-    import numpy as np
-
-    from lanegraph.experiments.paper_benchmark import METHODS, results_markdown, road_breakdown
-    from lanegraph.metrics.edges import summarize_edge_counters
-
-    evals = _fake_evaluations()
-    # Seed 1 of two methods only; its STSU keeps half the edge scores (fewer edges), so it differs from seed 0.
-    evals["STSU(1) seed 1"], evals["Ours(3) seed 1"] = evals["STETR(3)"], evals["Ours(p0,f0)"]
-    kinds = {f"seq{k}": {"layout": "grid" if k < 2 else "corridor", "left_hand": False, "rolling": False} for k in range(4)}
-    rows = {r["group"]: r for r in road_breakdown(evals, kinds, "C-F (edges)", " seed 1")}
-    assert set(rows["all"]["values"]) == {"STSU(1)", "Ours(3)"}  # the other methods have no seed 1
-    assert abs(rows["all"]["values"]["STSU(1)"] - evals["STETR(3)"]["edges"]["C-F"]) < 1e-3
-    grid = summarize_edge_counters(np.sum([evals["Ours(p0,f0)"]["per_sequence_edges"][f"seq{k}"] for k in (0, 1)], axis=0))
-    assert rows["city grid"]["values"]["Ours(3)"] == grid["C-F"] and rows["city grid"]["sequences"] == 2
-    seed0 = {r["group"]: r for r in road_breakdown(evals, kinds, "C-F (edges)")}
-    assert seed0["all"]["values"]["STSU(1)"] != rows["all"]["values"]["STSU(1)"]
-    result = {"evaluations": evals, "speed": {}, "trained": {}, "road_kinds": kinds,
-              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
-              "seconds": {"total": 1.0, "train": 0.0, "evaluate": 1.0, "speed": 0.0}}
-    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
-    for metric in ("M-F", "C-F (edges)"):
-        table = _table(text, f"| {metric} (%), seed 1 | sequences | samples | " + " | ".join(METHODS) + " |")
-        want = road_breakdown(evals, kinds, metric, " seed 1")
-        assert [r[0] for r in table] == [r["group"] for r in want] == ["all", "city grid", "corridor", "flat ground",
-                                                                      "right-hand traffic"]
-        for row, r in zip(table, want):
-            assert row[3:] == [f"{100 * r['values'][k]:.2f}" if k in r["values"] else "–" for k in METHODS]
-            assert row[3 + METHODS.index("PostMerge(3)")] == "–"
-    assert "| C-F (%), seed 1 |" not in text  # STSU's C-F: the first seed only
-
-
-def test_evaluations_from_before_a_metric_leave_its_claims_unmeasured():
-    """An older record (no C-F (edges), no sequence means) still makes a document: those claims say so."""
-    from lanegraph.experiments.paper_benchmark import paper_checks
-
-    old = {k: {kk: vv for kk, vv in e.items() if kk not in ("edges", "sequence_mean", "per_sequence_edges")}
-           for k, e in _fake_evaluations().items()}
-    checks = {c["claim"]: c for c in paper_checks(old, resamples=20)}
-    assert checks["STETR(3) > STSU(1) in C-F (edges)"]["holds"] is None
-    assert checks["STETR(3) > STSU(1) in C-F (edges)"]["comparisons"][0]["bootstrap"] is None
-    assert checks["STETR(3) > STSU(1) in C-F (edges)"]["numbers"] == "– vs –"
-    # Mean over sequences needs only the per-sequence STSU counters, which older records have.
-    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F (sequence mean)"]["holds"] is not None
-    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"] is True
-
-
-def test_the_sequence_mean_bootstrap_is_a_mean_of_the_sequences_own_m_f():
-    from lanegraph.experiments.paper_benchmark import SEQ_MEAN, _bootstrap_input
-    from lanegraph.metrics.stsu import summarize_counters
-
-    e = _fake_evaluations()["STSU(1)"]
-    per, summarize, key = _bootstrap_input(e, SEQ_MEAN)
-    total = [sum(c) for c in zip(*per.values())]
-    own = [summarize_counters(c)["M-F"] for c in e["per_sequence"].values()]
-    assert summarize(total)[key] == __import__("pytest").approx(sum(own) / len(own))
-    assert summarize(total)[key] == __import__("pytest").approx(e["sequence_mean"]["M-F"])
-
-
 def test_a_recorded_run_is_checked_against_the_whole_config_with_later_keys_at_their_defaults(tmp_path):
     import pytest
 
@@ -563,51 +287,3 @@ def test_a_recorded_run_is_checked_against_the_whole_config_with_later_keys_at_t
         _same_config({"steps": 10, "config": older}, wanted, tmp_path / "training.json", "ours", "remedy")
     with pytest.raises(InputError, match="recorded without its config"):
         _same_config({"steps": 10}, wanted, tmp_path / "training.json", "ours", "remedy")
-
-
-def test_the_future_frame_section_compares_each_spacing_on_the_same_sequences():
-    from lanegraph.experiments.paper_benchmark import future_frame_lines
-
-    evals = _fake_evaluations()
-    future = {"spacing_s": 1.5, "Ours(p0,f1)": evals["Ours(p1,f1)"], "Ours(p0,f2)": evals["Ours(p0,f0)"], "eval_s": 1.0}
-    lines = future_frame_lines(future, evals, resamples=50)
-    rows = [[c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| 2 s") or l.startswith("| 1.5 s")]
-    # At 2 s the fake f2 has less noise than f1 (ahead); in the 1.5 s row f2 is the noisier (behind).
-    assert [r[0] for r in rows] == ["2 s (the test's)", "1.5 s"]
-    assert rows[0][3].startswith("+") and rows[1][3].startswith("-")
-    assert rows[1][1] == f"{100 * evals['Ours(p1,f1)']['M-F']:.2f}"
-    assert future_frame_lines(None, evals) == []
-    assert "Not measured: gone" in future_frame_lines({"unavailable": "gone"}, evals)[-1]
-
-
-def test_the_split_composition_counts_each_kind_of_road_in_both_splits():
-    from lanegraph.experiments.paper_benchmark import ROAD_GROUPS, split_composition_lines
-
-    kind = lambda layout, rolling=False, left=False: {"layout": layout, "rolling": rolling, "left_hand": left}
-    val = {"a": kind("grid"), "b": kind("corridor", rolling=True), "c": kind("roundabout", left=True)}
-    test = {"d": kind("grid"), "e": kind("grid", rolling=True)}
-    lines = split_composition_lines(val, test)
-    header = [c.strip() for c in lines[2].strip("|").split("|")]
-    rows = {r[0]: dict(zip(header[1:], map(int, r[1:]))) for r in
-            ([c.strip() for c in l.strip("|").split("|")] for l in lines[4:6])}
-    assert header[1:] == [label for label, _ in ROAD_GROUPS]
-    assert rows["validation"] == {"all": 3, "city grid": 1, "corridor": 1, "roundabout": 1, "flat ground": 2,
-                                  "rolling terrain": 1, "right-hand traffic": 2, "left-hand traffic": 1}
-    assert rows["test"]["city grid"] == 2 and rows["test"]["roundabout"] == 0 and rows["test"]["rolling terrain"] == 1
-    assert lines[-1] == "" and split_composition_lines(None, test) == []
-
-
-def test_each_comparison_is_shown_on_both_seeds_with_their_spread():
-    from lanegraph.experiments.paper_benchmark import paper_checks, seed_spread_lines
-
-    evals = _fake_evaluations()
-    assert seed_spread_lines(paper_checks(evals, resamples=10)) == []  # one seed: nothing side by side
-    seed1 = _fake_evaluations()
-    seed1["Ours(3)"] = seed1["Ours(p0,f0)"]  # on seed 1 Ours(3) is no better than Ours(1)
-    for key in ("STSU(1)", "PostMerge(3)", "Ours(1)", "Ours(3)") + tuple(f"Ours(p{p},f{f})" for p in range(3) for f in range(3)):
-        evals[key + " seed 1"] = seed1[key]
-    lines = seed_spread_lines(paper_checks(evals, resamples=10))
-    rows = {(r[0], r[1]): r for r in ([c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| "))}
-    d0 = 100 * (evals["Ours(3)"]["M-F"] - evals["Ours(1)"]["M-F"])
-    assert rows[("Ours(3) − Ours(1)", "M-F")][3:] == [f"{d0:+.2f}", "+0.00", f"{abs(d0):.2f}"]
-    assert ("STETR(3) − STSU(1)", "C-F") in rows  # STETR's one model in both pairings

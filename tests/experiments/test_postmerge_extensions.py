@@ -75,7 +75,7 @@ def test_a_checkpoints_tally_counts_the_kept_lanes_of_the_merged_frames(tiny_che
 
 
 def test_the_documents_section_gives_each_measure_per_extended_lane():
-    from lanegraph.experiments.paper_benchmark import postmerge_extension_lines
+    from lanegraph.experiments.paper_report import postmerge_extension_lines
 
     tally = {"samples": 10, "lanes": 40, "extended": 20, "precision_before": 12.0, "precision_after": 11.0,
              "recall_before": 10.0, "recall_after": 11.5, "reassigned": 3, "points_outside_before": 20,

@@ -1,0 +1,103 @@
+"""docs/results.md from a record: the claims' tables, the later stages' sections, the hand-written part kept."""
+
+import re
+
+from paper_evaluations import markdown_table, check_method_tables, fake_evaluations
+
+
+def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept():
+    from pathlib import Path
+
+    from lanegraph.experiments.paper_claims import paper_checks
+    from lanegraph.experiments.paper_report import HAND_WRITTEN, hand_written_part, results_markdown
+
+    evals = fake_evaluations()
+    checks = {c["claim"]: c for c in paper_checks(evals, resamples=200)}
+    assert checks["Ours(3) > Ours(1) > STSU(1) in M-F"]["holds"]
+    assert not checks["STETR(3) > STSU(1) in C-F"]["holds"]
+    assert checks["in the ablation, adding future frames raises M-F"]["holds"]
+    stetr = checks["STETR(3) > STSU(1) in C-F"]["comparisons"][0]
+    assert stetr["difference"] < 0 and stetr["bootstrap"]["low"] <= stetr["difference"] <= stetr["bootstrap"]["high"]
+    assert len(checks["in the ablation, adding future frames raises M-F"]["comparisons"]) == 6
+    result = {"evaluations": evals, "speed": {}, "trained": {"stsu": {"steps": 1, "train_s": 60.0}},
+              "settings": {"smoke": False, "eval_split": "test", "eval_limit": 4, "spacing_s": 2.0, "speed_repeats": 15}, "out_dir": "run",
+              "seconds": {"total": 100.0, "train": 60.0, "evaluate": 30.0, "speed": 10.0}}
+    text = results_markdown(result, "lanegraph bench paper", Path("docs/img/ablation.png"))
+    check_method_tables(text, evals)
+    assert "Smoke run" not in text
+    full = paper_checks(evals)  # as the document computes them (2,000 resamples, fixed seed)
+    findings = markdown_table(text, "| claim | holds |")
+    assert findings == [[c["claim"], "yes" if c["holds"] else "**no**", f"seed 0: {'yes' if c['holds'] else 'no'}",
+                         "yes" if c["settled"] else "no", c["numbers"]] for c in full]
+    assert findings[3][:2] == ["STETR(3) > STSU(1) in C-F", "**no**"] and findings[0][1] == "yes"
+    assert findings[0][4] == " / ".join(f"{100 * evals[k]['M-F']:.2f}" for k in ("Ours(3)", "Ours(1)", "STSU(1)"))
+    # One row per comparison: the difference, its interval and whether it is settled, in points.
+    rows = markdown_table(text, "| comparison | metric | margin |")
+    comparisons = [r for c in full for r in c["comparisons"]]
+    assert len(rows) == len(comparisons) == 18  # the paper's 11, then sequence means, C-F (edges) and the target
+    for row, r in zip(rows, comparisons):
+        b = r["bootstrap"]
+        assert row[:3] == [f"{r['a']} − {r['b']}", r["metric"], f"{100 * r['margin']:g}"]
+        assert row[3] == f"{100 * r['difference']:+.2f}" and row[4] == f"[{100 * b['low']:+.2f}, {100 * b['high']:+.2f}]"
+        assert row[5] == f"{100 * b['above_margin']:.0f} %"
+        lo, hi, m = 100 * b["low"], 100 * b["high"], 100 * r["margin"]
+        assert row[6] == ("yes, holds" if lo > m else "yes, fails" if hi < m else "no")
+    stetr_row = rows[[k for k, r in enumerate(comparisons) if r["a"] == "STETR(3)"][0]]
+    assert stetr_row[:3] == ["STETR(3) − STSU(1)", "C-F", "0"] and float(stetr_row[3]) < 0
+    assert re.search(r"paired bootstrap over the (\d+) test sequences", text).group(1) == "4"
+    edges = checks["STETR(3) > STSU(1) in C-F (edges)"]["comparisons"][0]
+    assert edges["difference"] == evals["STETR(3)"]["edges"]["C-F"] - evals["STSU(1)"]["edges"]["C-F"]
+    assert edges["bootstrap"]["low"] <= edges["difference"] <= edges["bootstrap"]["high"]
+    assert hand_written_part(text) == "" and HAND_WRITTEN not in text
+    prose = f"{HAND_WRITTEN}\n\n## Why STETR trails\n\nMeasured: ...\n"
+    assert hand_written_part(text + "\n" + prose) == "\n" + prose
+
+
+def test_the_future_frame_section_compares_each_spacing_on_the_same_sequences():
+    from lanegraph.experiments.paper_report import future_frame_lines
+
+    evals = fake_evaluations()
+    future = {"spacing_s": 1.5, "Ours(p0,f1)": evals["Ours(p1,f1)"], "Ours(p0,f2)": evals["Ours(p0,f0)"], "eval_s": 1.0}
+    lines = future_frame_lines(future, evals, resamples=50)
+    rows = [[c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| 2 s") or l.startswith("| 1.5 s")]
+    # At 2 s the fake f2 has less noise than f1 (ahead); in the 1.5 s row f2 is the noisier (behind).
+    assert [r[0] for r in rows] == ["2 s (the test's)", "1.5 s"]
+    assert rows[0][3].startswith("+") and rows[1][3].startswith("-")
+    assert rows[1][1] == f"{100 * evals['Ours(p1,f1)']['M-F']:.2f}"
+    assert future_frame_lines(None, evals) == []
+    assert "Not measured: gone" in future_frame_lines({"unavailable": "gone"}, evals)[-1]
+
+
+def test_the_split_composition_counts_each_kind_of_road_in_both_splits():
+    from lanegraph.experiments.paper_plan import ROAD_GROUPS
+    from lanegraph.experiments.paper_report import split_composition_lines
+
+    kind = lambda layout, rolling=False, left=False: {"layout": layout, "rolling": rolling, "left_hand": left}
+    val = {"a": kind("grid"), "b": kind("corridor", rolling=True), "c": kind("roundabout", left=True)}
+    test = {"d": kind("grid"), "e": kind("grid", rolling=True)}
+    lines = split_composition_lines(val, test)
+    header = [c.strip() for c in lines[2].strip("|").split("|")]
+    rows = {r[0]: dict(zip(header[1:], map(int, r[1:]))) for r in
+            ([c.strip() for c in l.strip("|").split("|")] for l in lines[4:6])}
+    assert header[1:] == [label for label, _ in ROAD_GROUPS]
+    assert rows["validation"] == {"all": 3, "city grid": 1, "corridor": 1, "roundabout": 1, "flat ground": 2,
+                                  "rolling terrain": 1, "right-hand traffic": 2, "left-hand traffic": 1}
+    assert rows["test"]["city grid"] == 2 and rows["test"]["roundabout"] == 0 and rows["test"]["rolling terrain"] == 1
+    assert lines[-1] == "" and split_composition_lines(None, test) == []
+
+
+def test_each_comparison_is_shown_on_both_seeds_with_their_spread():
+    from lanegraph.experiments.paper_claims import paper_checks
+    from lanegraph.experiments.paper_report import seed_spread_lines
+
+    evals = fake_evaluations()
+    assert seed_spread_lines(paper_checks(evals, resamples=10)) == []  # one seed: nothing side by side
+    seed1 = fake_evaluations()
+    seed1["Ours(3)"] = seed1["Ours(p0,f0)"]  # on seed 1 Ours(3) is no better than Ours(1)
+    for key in ("STSU(1)", "PostMerge(3)", "Ours(1)", "Ours(3)") + tuple(f"Ours(p{p},f{f})" for p in range(3) for f in range(3)):
+        evals[key + " seed 1"] = seed1[key]
+    lines = seed_spread_lines(paper_checks(evals, resamples=10))
+    rows = {(r[0], r[1]): r for r in ([c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| "))}
+    d0 = 100 * (evals["Ours(3)"]["M-F"] - evals["Ours(1)"]["M-F"])
+    assert rows[("Ours(3) − Ours(1)", "M-F")][3:] == [f"{d0:+.2f}", "+0.00", f"{abs(d0):.2f}"]
+    assert ("STETR(3) − STSU(1)", "C-F") in rows  # STETR's one model in both pairings
