@@ -67,8 +67,21 @@ from lanegraph.experiments.paper_report import (
 )
 from lanegraph.experiments.plateau_check import plateau_check
 
+# The record's files of the trained runs, the test evaluations and the timings (the later stages' below).
+TRAINING, EVALUATIONS, SPEED = "training.json", "evaluations.json", "speed.json"
 # The record's folder of trainings in progress (see keep_progress): what a fresh clone resumes from.
 IN_PROGRESS = "in-progress"
+
+
+def _read_stage(record: Path, name: str, empty):
+    """What the record's file ``name`` holds (JSON), or ``empty`` before the stage has written it."""
+    path = record / name
+    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else empty
+
+
+def _write_stage(record: Path, name: str, value) -> None:
+    """Write a stage's record file whole and atomically: an interrupted run leaves the previous version."""
+    atomic_write_text(record / name, json.dumps(value, indent=1) + "\n")
 
 
 def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings: PaperSettings, progress: bool) -> dict:
@@ -85,8 +98,8 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     name = run.name
     cfg = run_config(run, configs, settings.smoke)
     wanted = config_to_dict(cfg)
-    trained_path = record / "training.json"
-    trained = json.loads(trained_path.read_text()) if trained_path.exists() else {}
+    trained_path = record / TRAINING
+    trained = _read_stage(record, TRAINING, {})
     run_dir, saved = out / name, record / IN_PROGRESS / name
     if name in trained:
         _same_config(trained[name], wanted, trained_path, name, "move the record aside or give --record an empty folder")
@@ -132,7 +145,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     trained[name] = {"checkpoint": f"{name}.json" if run.weights_kept else None, "train_s": result["train_s"],
                      "cpu_s": result.get("cpu_s"), "steps": result["steps"], "evaluated_step": meta.get("step"),
                      "evaluated_val": meta.get("val"), "config": wanted}
-    atomic_write_text(trained_path, json.dumps(trained, indent=1) + "\n")
+    _write_stage(record, TRAINING, trained)
     _drop_in_progress(saved)
     return _recorded(trained[name], record, stage)
 
@@ -157,7 +170,7 @@ def stage_folder(record: Path, name: str) -> Path:
 
 def _weights_gone(record: Path, run: Run, what: str) -> InputError:
     """The one-line error for a recorded run whose weights are neither in the record nor in its stage folder."""
-    return InputError(f"{record / 'training.json'}: {run.name}: its weights are not kept in the record and "
+    return InputError(f"{record / TRAINING}: {run.name}: its weights are not kept in the record and "
                       f"{stage_folder(record, run.name)} is gone, so {what}: delete its entry "
                       "to train it again")
 
@@ -289,9 +302,9 @@ def _shipped_check(checkpoint: str, record: Path, val_sequences, settings: Paper
     the val frames (rendered once for every check of the run)."""
     from lanegraph.shipped import shipped_checkpoint
 
-    path = record / SHIPPED_CHECK
-    if path.exists():
-        return json.loads(path.read_text(encoding="utf-8"))
+    earlier = _read_stage(record, SHIPPED_CHECK, None)
+    if earlier is not None:
+        return earlier
     print("bench paper: the benchmark's Ours against the shipped checkpoint on synthetic:val", file=sys.stderr)
     seqs = val_sequences()
     t0, spent, out = time.time(), 0.0, {"split": "val", "sequences": len(seqs)}
@@ -303,10 +316,34 @@ def _shipped_check(checkpoint: str, record: Path, val_sequences, settings: Paper
                     for label, w in _SHIPPED_WINDOWS.items()}
     out["beats"] = all(out["benchmark"][k]["M-F"] > out["shipped"][k]["M-F"] for k in _SHIPPED_WINDOWS)
     out["eval_s"] = round(time.time() - t0 + spent, 1)
-    atomic_write_text(path, json.dumps(out, indent=1) + "\n")
+    _write_stage(record, SHIPPED_CHECK, out)
     for who in ("benchmark", "shipped"):
         _drop_in_progress(record / IN_PROGRESS / f"shipped-check-{who}")
     return out
+
+
+class _RenderedSplits:
+    """The test and val frames of one invocation: each split rendered on its first need (test: the evaluations
+    and later stages; val: the plateau and shipped checks) and kept in memory for every stage after it."""
+
+    def __init__(self, test_split: str, test_limit: int, val_limit: int):
+        self._test_split, self._test_limit, self._val_limit = test_split, test_limit, val_limit
+        self.rendered_test: list | None = None  # None until some stage needed the test frames
+        self._val: list | None = None
+
+    def test(self) -> list:
+        from lanegraph.data.synthetic_splits import benchmark_sequences
+
+        if self.rendered_test is None:
+            self.rendered_test = cached_sequences(benchmark_sequences(self._test_split, self._test_limit), max_frames=None)
+        return self.rendered_test
+
+    def val(self) -> list:
+        from lanegraph.data.synthetic_splits import benchmark_sequences
+
+        if self._val is None:
+            self._val = cached_sequences(benchmark_sequences("val", self._val_limit), max_frames=None)
+        return self._val
 
 
 def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
@@ -319,9 +356,9 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     training logs and times, the evaluations and timings — and every stage found there is read back, so a
     run goes on from wherever it stopped, in a fresh clone too once the record is committed. ``out_dir``
     holds the training runs in progress (optimizer state; not committed). ``configs_dir`` holds the models'
-    configs (:data:`CONFIGS`).
+    configs (:data:`~lanegraph.experiments.paper_plan.CONFIGS`).
     """
-    from lanegraph.data.synthetic_splits import benchmark_sequences, road_kinds
+    from lanegraph.data.synthetic_splits import road_kinds
 
     configs = paper_configs(configs_dir)
     out, record = Path(out_dir), Path(record_dir)
@@ -329,29 +366,11 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     record.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
     limit = 1 if settings.smoke else settings.eval_limit
-    seqs = None  # test frames, rendered once on first need and kept in memory for every evaluation
-    evals_path, speed_path = record / "evaluations.json", record / "speed.json"
-    evals = json.loads(evals_path.read_text()) if evals_path.exists() else {}
-    speed = json.loads(speed_path.read_text()) if speed_path.exists() else {}
-    plateau_path = record / PLATEAU_CHECK
-    plateau = json.loads(plateau_path.read_text()) if plateau_path.exists() else {}
-    edges_path = record / EDGE_OUTCOMES
-    edges = json.loads(edges_path.read_text()) if edges_path.exists() else {}
-    extensions_path = record / POSTMERGE_EXTENSIONS
-    extensions = json.loads(extensions_path.read_text()) if extensions_path.exists() else None
-    future_path = record / FUTURE_FRAMES
-    future = json.loads(future_path.read_text()) if future_path.exists() else None
-    val_seqs = []  # every val frame, for the plateau and shipped checks, rendered on first need
-
-    def val_sequences() -> list:
-        if not val_seqs:
-            val_seqs.extend(cached_sequences(benchmark_sequences("val", 1 if settings.smoke else 50), max_frames=None))
-        return val_seqs
-
-    def test_sequences() -> list:
-        nonlocal seqs
-        seqs = seqs or cached_sequences(benchmark_sequences(settings.eval_split, limit), max_frames=None)
-        return seqs
+    frames = _RenderedSplits(settings.eval_split, limit, 1 if settings.smoke else 50)
+    test_sequences, val_sequences = frames.test, frames.val
+    evals, speed = _read_stage(record, EVALUATIONS, {}), _read_stage(record, SPEED, {})
+    plateau, edges = _read_stage(record, PLATEAU_CHECK, {}), _read_stage(record, EDGE_OUTCOMES, {})
+    extensions, future = _read_stage(record, POSTMERGE_EXTENSIONS, None), _read_stage(record, FUTURE_FRAMES, None)
     trained, shipped = {}, None
     for run in RUNS:
         trained[run.name] = _train(run, configs, out, record, settings, progress)
@@ -381,13 +400,13 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
                 evals[key]["eval_s"] = round(time.time() - t0, 1)
                 if replaced_s:
                     evals[key]["eval_s_replaced"] = round(replaced_s, 1)
-            atomic_write_text(evals_path, json.dumps(evals, indent=1) + "\n")
+            _write_stage(record, EVALUATIONS, evals)
             _drop_in_progress(record / IN_PROGRESS / f"{run.name}-evaluation")
         if run.timed and run.model not in speed:
             if checkpoint is None:
                 raise _weights_gone(record, run, "it cannot be timed")
             speed[run.model] = _speed(checkpoint, settings)
-            atomic_write_text(speed_path, json.dumps(speed, indent=1) + "\n")
+            _write_stage(record, SPEED, speed)
         stage = stage_folder(record, run.name)
         if run.group == "main" and run.name not in plateau:
             print(f"bench paper: {run.name}: its last two validations on every synthetic:val frame", file=sys.stderr)
@@ -395,17 +414,17 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             pair, partial = (stage, stage / PLATEAU_PARTIAL) if stage.exists() else (out / run.name, None)
             plateau[run.name] = plateau_check(pair, val_sequences(), progress, log=record / f"{run.name}-log.jsonl",
                                               partial=partial)
-            atomic_write_text(plateau_path, json.dumps(plateau, indent=1) + "\n")
+            _write_stage(record, PLATEAU_CHECK, plateau)
         for key, contender in _edge_outcome_contenders(run, checkpoint).items():
             if key not in edges:
                 edges[key] = _edge_outcome(key, contender, run, test_sequences, settings, progress)
-                atomic_write_text(edges_path, json.dumps(edges, indent=1) + "\n")
+                _write_stage(record, EDGE_OUTCOMES, edges)
         if run.name == POSTMERGE_RUN and extensions is None:
             extensions = _postmerge_extensions(checkpoint, run, test_sequences, settings, progress)
-            atomic_write_text(extensions_path, json.dumps(extensions, indent=1) + "\n")
+            _write_stage(record, POSTMERGE_EXTENSIONS, extensions)
         if run.name == SHIPPED_RIVAL and future is None:
             future = _future_frames(checkpoint, run, test_sequences, record, progress)
-            atomic_write_text(future_path, json.dumps(future, indent=1) + "\n")
+            _write_stage(record, FUTURE_FRAMES, future)
             _drop_in_progress(record / IN_PROGRESS / f"{run.name}-future-frames")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
@@ -421,7 +440,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     val_kinds = road_kinds("val", 1 if settings.smoke else 50)  # the validation the main configs use
     ablation_plot(evals, plot)
     training_plot(record, tuple(trained), Path(plot).with_name(TRAINING_PICTURE), plateau)
-    failures = _failure_cases(trained, evals, kinds, settings, limit, seqs, record / FAILURE_CASES,
+    failures = _failure_cases(trained, evals, kinds, settings, limit, frames.rendered_test, record / FAILURE_CASES,
                               Path(plot).with_name(FAILURE_PICTURE))
     edges = {k: edges[k] for k, _, _ in _edge_outcome_tallies() if k in edges}
     seconds = stage_seconds(trained, every_eval, speed, shipped, plateau,
@@ -436,7 +455,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
-    atomic_write_text(record / "results.json", json.dumps(result, indent=1) + "\n")
+    _write_stage(record, "results.json", result)
     return result
 
 
