@@ -24,7 +24,8 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
    of STSU(1), PostMerge(3), STETR(3) and Ours(3) by outcome (:mod:`lanegraph.experiments.edge_outcomes`);
    on the same frames, score the lanes PostMerge(3) extends as STSU alone predicted them and once merged
    (:mod:`lanegraph.experiments.postmerge_extensions`); evaluate seed 0's Ours(p0,f1) and Ours(p0,f2) again
-   with the frames 1.5 s apart, both future frames inside the offsets it trains with (:data:`FUTURE_FRAMES`);
+   with the frames 1.5 s apart, both future frames inside the offsets it trains with, for each seed
+   (:data:`FUTURE_FRAMES`);
 4. write ``docs/results.md`` (the table of docs/design.md §1 beside the paper's numbers, the checks of the
    paper's claims, training times, speed), ``docs/img/ablation.png`` and ``docs/img/paper-training.png``
    (:mod:`lanegraph.experiments.paper_report`; the claims: :mod:`lanegraph.experiments.paper_claims`).
@@ -289,9 +290,10 @@ EDGE_OUTCOMES = "edge-outcomes.json"  # what each method's predicted edges are (
 # What PostMerge's merging does to the lanes it extends (postmerge_extensions), of the run named here.
 POSTMERGE_RUN, POSTMERGE_EXTENSIONS = "stsu", "postmerge-extensions.json"
 # Whether a second future frame costs M-F because at 2 s spacing it lies at +4 s, beyond the ±3 s Ours trains
-# with, or because training never shows two future frames: seed 0's Ours(p0,f1) and Ours(p0,f2) once more
-# with the frames this far apart, both future frames then inside the trained offsets.
-FUTURE_FRAMES, FUTURE_SPACING_S = "future-frames.json", 1.5
+# with, or because training never shows two future frames: each seed's Ours(p0,f1) and Ours(p0,f2) once more
+# with the frames this far apart, both future frames then inside the trained offsets. Run → (seed, record file).
+FUTURE_FRAMES = {"ours-seed1": ("seed 1", "future-frames-seed1.json"), "ours": ("seed 0", "future-frames.json")}
+FUTURE_SPACING_S = 1.5
 _SHIPPED_WINDOWS = {"Ours(1)": (0, 0), "Ours(3)": (1, 1)}
 
 
@@ -370,7 +372,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     test_sequences, val_sequences = frames.test, frames.val
     evals, speed = _read_stage(record, EVALUATIONS, {}), _read_stage(record, SPEED, {})
     plateau, edges = _read_stage(record, PLATEAU_CHECK, {}), _read_stage(record, EDGE_OUTCOMES, {})
-    extensions, future = _read_stage(record, POSTMERGE_EXTENSIONS, None), _read_stage(record, FUTURE_FRAMES, None)
+    extensions = _read_stage(record, POSTMERGE_EXTENSIONS, None)
+    future = {name: _read_stage(record, file, None) for name, (_, file) in FUTURE_FRAMES.items()}
     trained, shipped = {}, None
     for run in RUNS:
         trained[run.name] = _train(run, configs, out, record, settings, progress)
@@ -422,9 +425,9 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
         if run.name == POSTMERGE_RUN and extensions is None:
             extensions = _postmerge_extensions(checkpoint, run, test_sequences, settings, progress)
             _write_stage(record, POSTMERGE_EXTENSIONS, extensions)
-        if run.name == SHIPPED_RIVAL and future is None:
-            future = _future_frames(checkpoint, run, test_sequences, record, progress)
-            _write_stage(record, FUTURE_FRAMES, future)
+        if run.name in FUTURE_FRAMES and future[run.name] is None:
+            future[run.name] = _future_frames(checkpoint, run, test_sequences, record, progress)
+            _write_stage(record, FUTURE_FRAMES[run.name][1], future[run.name])
             _drop_in_progress(record / IN_PROGRESS / f"{run.name}-future-frames")
         if run.name == SHIPPED_RIVAL:
             shipped = _shipped_check(checkpoint, record, val_sequences, settings, progress)
@@ -444,14 +447,15 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
                               Path(plot).with_name(FAILURE_PICTURE))
     edges = {k: edges[k] for k, _, _ in _edge_outcome_tallies() if k in edges}
     seconds = stage_seconds(trained, every_eval, speed, shipped, plateau,
-                            later=[failures, extensions, future, *edges.values()])
+                            later=[failures, extensions, *future.values(), *edges.values()])
     result = {"trained": trained, "evaluations": evals, "speed": speed, "settings": settings.__dict__,
               "validation": {name: validation_summary(record / f"{name}-log.jsonl", t) for name, t in trained.items()},
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
               "plateau_check": plateau, "road_kinds": kinds, "val_road_kinds": val_kinds, "failure_cases": failures, "edge_outcomes": edges,
-              "postmerge_extensions": extensions, "future_frames": future}
+              "postmerge_extensions": extensions,
+              "future_frames": {FUTURE_FRAMES[name][0]: f for name, f in future.items() if f is not None}}
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))

@@ -255,35 +255,42 @@ def postmerge_extension_lines(tally: dict | None) -> list[str]:
             f"{tally['length_before_m'] / e:.1f} → {tally['length_after_m'] / e:.1f} |"]
 
 
-def future_frame_lines(future: dict | None, evals: dict, resamples: int = 2000) -> list[str]:
-    """The document's section on a second future frame at the test's spacing and inside the trained offsets
-    ([] before it is measured)."""
+def future_frame_lines(future: dict[str, dict] | None, evals: dict, resamples: int = 2000) -> list[str]:
+    """The document's section on a second future frame at the test's spacing and inside the trained offsets, from
+    ``future``: {"seed K": that seed's Ours(p0,f1) and Ours(p0,f2) at ``spacing_s``, or {"unavailable": why}}
+    ([] before any is measured)."""
     from lanegraph.metrics.bootstrap import paired_bootstrap
 
     if not future:
         return []
-    head = ["", "## A second future frame, inside the offsets Ours trains with (seed 0)", ""]
-    if "unavailable" in future:
-        return head + [f"Not measured: {future['unavailable']}."]
-    spacing = future["spacing_s"]
+    head = ["", "## A second future frame, inside the offsets Ours trains with", ""]
+    measured = {seed: f for seed, f in future.items() if "unavailable" not in f}
+    missing = [f"{seed} ({f['unavailable']})" for seed, f in future.items() if "unavailable" in f]
+    if not measured:
+        return head + ["Not measured: " + "; ".join(missing) + "."]
+    spacing = next(iter(measured.values()))["spacing_s"]
     lines = head + [
         f"Ours trains on windows of at most one past and one future frame, within ±3 s "
         f"(`configs/paper-ours.yaml`). At the test's 2 s spacing the second future frame of Ours(p0,f2) is at "
         f"+4 s, beyond that range; at {spacing:g} s both future frames ({spacing:g} and {2 * spacing:g} s) lie "
-        "inside it. The same checkpoint, every test frame; the difference f2 − f1 with its sequence-bootstrap "
-        "interval. In %:", "",
-        "| frames apart | Ours(p0,f1) M-F | Ours(p0,f2) M-F | f2 − f1 [95 % interval] | f2 − f1, mean over sequences "
-        "[95 % interval] |", "|---|---|---|---|---|"]
-    for label, f1, f2 in (("2 s (the test's)", evals.get("Ours(p0,f1)"), evals.get("Ours(p0,f2)")),
-                          (f"{spacing:g} s", future["Ours(p0,f1)"], future["Ours(p0,f2)"])):
-        if f1 is None or f2 is None:
-            continue
-        cells = [f"{100 * f1['M-F']:.2f}", f"{100 * f2['M-F']:.2f}"]
-        for metric in ("M-F", SEQ_MEAN):
-            (a, summarize, key), (b, _, _) = bootstrap_input(f2, metric), bootstrap_input(f1, metric)
-            boot = paired_bootstrap(a, b, key, 0.0, resamples, summarize=summarize)
-            cells.append(f"{100 * boot['difference']:+.2f} [{100 * boot['low']:+.2f}, {100 * boot['high']:+.2f}]")
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        "inside it. The same checkpoint of each seed, every test frame; the difference f2 − f1 with its "
+        "sequence-bootstrap interval. In %:", "",
+        "| seed | frames apart | Ours(p0,f1) M-F | Ours(p0,f2) M-F | f2 − f1 [95 % interval] | f2 − f1, mean over "
+        "sequences [95 % interval] |", "|---|---|---|---|---|---|"]
+    for seed in sorted(measured):
+        f, suffix = measured[seed], SEED_SUFFIXES[int(seed.split()[-1])]
+        for label, f1, f2 in (("2 s (the test's)", evals.get("Ours(p0,f1)" + suffix), evals.get("Ours(p0,f2)" + suffix)),
+                              (f"{f['spacing_s']:g} s", f["Ours(p0,f1)"], f["Ours(p0,f2)"])):
+            if f1 is None or f2 is None:
+                continue
+            cells = [f"{100 * f1['M-F']:.2f}", f"{100 * f2['M-F']:.2f}"]
+            for metric in ("M-F", SEQ_MEAN):
+                (a, summarize, key), (b, _, _) = bootstrap_input(f2, metric), bootstrap_input(f1, metric)
+                boot = paired_bootstrap(a, b, key, 0.0, resamples, summarize=summarize)
+                cells.append(f"{100 * boot['difference']:+.2f} [{100 * boot['low']:+.2f}, {100 * boot['high']:+.2f}]")
+            lines.append(f"| {seed} | {label} | " + " | ".join(cells) + " |")
+    if missing:
+        lines += ["", "Not measured: " + "; ".join(missing) + "."]
     return lines
 
 

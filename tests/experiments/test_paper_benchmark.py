@@ -99,15 +99,20 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     # The kinds of road of the validation that chose the checkpoints beside the test's (one sequence each here).
     split_rows = {r[0]: r[1] for r in markdown_table(text, "| sequences | all |")}
     assert split_rows == {"validation": "1", "test": "1"}
-    # Seed 0's Ours with two future frames inside the trained offsets: its two windows, every test frame.
+    # Each seed's Ours with two future frames inside the trained offsets: its two windows, every test frame.
     future = json.loads((record / "future-frames.json").read_text())
-    assert future["spacing_s"] == 1.5 and future["Ours(p0,f2)"]["samples"] == every["Ours(p0,f2)"]["samples"]
+    future1 = json.loads((record / "future-frames-seed1.json").read_text())
+    assert future["spacing_s"] == future1["spacing_s"] == 1.5
+    assert future["Ours(p0,f2)"]["samples"] == future1["Ours(p0,f2)"]["samples"] == every["Ours(p0,f2)"]["samples"]
     assert future["Ours(p0,f1)"] != every["Ours(p0,f1)"]  # other frames: 1.5 s from the reference, not 2 s
-    rows = markdown_table(text, "| frames apart | Ours(p0,f1) M-F |")
-    assert [r[0] for r in rows] == ["2 s (the test's)", "1.5 s"] and rows[1][2] == f"{100 * future['Ours(p0,f2)']['M-F']:.2f}"
+    assert future1["Ours(p0,f1)"] != future["Ours(p0,f1)"]  # the other seed's weights
+    rows = markdown_table(text, "| seed | frames apart | Ours(p0,f1) M-F |")
+    assert [r[:2] for r in rows] == [["seed 0", "2 s (the test's)"], ["seed 0", "1.5 s"], ["seed 1", "2 s (the test's)"],
+                                     ["seed 1", "1.5 s"]]
+    assert rows[1][3] == f"{100 * future['Ours(p0,f2)']['M-F']:.2f}" and rows[3][3] == f"{100 * future1['Ours(p0,f2)']['M-F']:.2f}"
     # Every stage's time is in the total, the drawing, the edge tally and PostMerge's extensions included.
     assert sec["evaluate"] >= failures["eval_s"] + sum(e["eval_s"] for e in edges.values()) + extensions["eval_s"] \
-        + future["eval_s"] > 0
+        + future["eval_s"] + future1["eval_s"] > 0
     results = json.loads((record / "results.json").read_text())
     cells = [k for k in results["evaluations"] if k.startswith("Ours(p")]
     assert len([k for k in cells if k.endswith(")")]) == len([k for k in cells if k.endswith("seed 1")]) == 9

@@ -53,19 +53,30 @@ def test_claims_are_checked_with_their_intervals_and_hand_written_prose_is_kept(
     assert hand_written_part(text + "\n" + prose) == "\n" + prose
 
 
-def test_the_future_frame_section_compares_each_spacing_on_the_same_sequences():
+def test_the_future_frame_section_compares_each_spacing_on_the_same_sequences_for_each_seed():
     from lanegraph.experiments.paper_report import future_frame_lines
 
     evals = fake_evaluations()
-    future = {"spacing_s": 1.5, "Ours(p0,f1)": evals["Ours(p1,f1)"], "Ours(p0,f2)": evals["Ours(p0,f0)"], "eval_s": 1.0}
+    seed1 = fake_evaluations()
+    # Seed 1 at 2 s: its f2 the noisier of the two (behind).
+    evals["Ours(p0,f1) seed 1"], evals["Ours(p0,f2) seed 1"] = seed1["Ours(p0,f2)"], seed1["Ours(p2,f0)"]
+    future = {"seed 0": {"spacing_s": 1.5, "Ours(p0,f1)": evals["Ours(p1,f1)"], "Ours(p0,f2)": evals["Ours(p0,f0)"],
+                         "eval_s": 1.0},
+              "seed 1": {"spacing_s": 1.5, "Ours(p0,f1)": seed1["Ours(p0,f0)"], "Ours(p0,f2)": seed1["Ours(p1,f2)"],
+                         "eval_s": 1.0}}
     lines = future_frame_lines(future, evals, resamples=50)
-    rows = [[c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith("| 2 s") or l.startswith("| 1.5 s")]
-    # At 2 s the fake f2 has less noise than f1 (ahead); in the 1.5 s row f2 is the noisier (behind).
-    assert [r[0] for r in rows] == ["2 s (the test's)", "1.5 s"]
-    assert rows[0][3].startswith("+") and rows[1][3].startswith("-")
-    assert rows[1][1] == f"{100 * evals['Ours(p1,f1)']['M-F']:.2f}"
-    assert future_frame_lines(None, evals) == []
-    assert "Not measured: gone" in future_frame_lines({"unavailable": "gone"}, evals)[-1]
+    rows = [[c.strip() for c in l.strip("|").split("|")] for l in lines if l.startswith(("| seed 0 |", "| seed 1 |"))]
+    assert [r[:2] for r in rows] == [["seed 0", "2 s (the test's)"], ["seed 0", "1.5 s"], ["seed 1", "2 s (the test's)"],
+                                     ["seed 1", "1.5 s"]]
+    # Seed 0: at 2 s the fake f2 has less noise than f1 (ahead); at 1.5 s it is the noisier (behind). Seed 1: the
+    # other way round, each from its own seed's evaluations.
+    assert [r[4][0] for r in rows] == ["+", "-", "-", "+"]
+    assert rows[1][2] == f"{100 * evals['Ours(p1,f1)']['M-F']:.2f}"
+    assert rows[2][3] == f"{100 * evals['Ours(p0,f2) seed 1']['M-F']:.2f}"
+    assert future_frame_lines(None, evals) == [] and future_frame_lines({}, evals) == []
+    assert "Not measured: seed 0 (gone)" in future_frame_lines({"seed 0": {"unavailable": "gone"}}, evals)[-1]
+    one = future_frame_lines({"seed 0": future["seed 0"], "seed 1": {"unavailable": "gone"}}, evals, resamples=50)
+    assert sum(l.startswith("| seed 0 |") for l in one) == 2 and one[-1] == "Not measured: seed 1 (gone)."
 
 
 def test_the_split_composition_counts_each_kind_of_road_in_both_splits():
