@@ -291,6 +291,17 @@ class SceneGroupedSampler(torch.utils.data.Sampler):
             return len(self.dataset)
         return sum(min(len(v), self.samples_per_scene) for v in self._by_scene().values())
 
+    def scenes_visited(self, samples: int) -> int:
+        """Distinct scenes among the first ``samples`` samples of the order, epochs in turn from epoch 0:
+        the scenes a training of that many samples learns from."""
+        seen: set[int] = set()
+        n = len(self)
+        for epoch in range(-(-samples // n) if n else 0):
+            order = SceneGroupedSampler(self.dataset, self.seed, self.scenes_at_once, self.samples_per_scene)
+            order.set_epoch(epoch)
+            seen.update(self.dataset.index[i][0] for i in list(order)[:samples - epoch * n])
+        return len(seen)
+
     def __iter__(self):
         rng = np.random.default_rng([self.seed, self.epoch])
         by_scene = self._by_scene()

@@ -104,6 +104,9 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     run_dir, saved = out / name, record / IN_PROGRESS / name
     if name in trained:
         _same_config(trained[name], wanted, trained_path, name, "move the record aside or give --record an empty folder")
+        if "distinct_scenes" not in trained[name]:  # recorded before the count was: read off the same order
+            trained[name] |= _schedule(cfg)
+            _write_stage(record, TRAINING, trained)
         return _recorded(trained[name], record, stage_folder(record, name))
     done = run_dir / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
@@ -145,10 +148,19 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     # The run's entry is written last: a record holds a run only once its files are all there.
     trained[name] = {"checkpoint": f"{name}.json" if run.weights_kept else None, "train_s": result["train_s"],
                      "cpu_s": result.get("cpu_s"), "steps": result["steps"], "evaluated_step": meta.get("step"),
-                     "evaluated_val": meta.get("val"), "config": wanted}
+                     "evaluated_val": meta.get("val"), "config": wanted} | _schedule(cfg)
     _write_stage(record, TRAINING, trained)
     _drop_in_progress(saved)
     return _recorded(trained[name], record, stage)
+
+
+def _schedule(cfg) -> dict:
+    """What a run's schedule trains on: ``samples`` (steps × batch) and ``distinct_scenes``, the training scenes
+    those samples of its order come from (read off the order, nothing rendered)."""
+    from lanegraph.training.trainer import build_train_sampler, build_train_set
+
+    samples = cfg.optim.steps * cfg.optim.batch_size
+    return {"samples": samples, "distinct_scenes": build_train_sampler(cfg, build_train_set(cfg)).scenes_visited(samples)}
 
 
 def _drop_in_progress(saved: Path) -> None:

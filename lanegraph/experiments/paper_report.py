@@ -481,10 +481,10 @@ def training_lines(result: dict, plot: Path, machine: str) -> list[str]:
              "validations (`validated-STEP`; in run folders from before them, the best and the last where the best "
              "is the one before the last) are scored again on every frame of the val sequences (`lanegraph.experiments.plateau_check`; stars in the picture), and "
              "that decides their plateau.", "",
-             "| run | steps | samples | time | validation at the last step: M-F / Detect / C-F (%) | last two "
+             "| run | steps | samples | distinct scenes | time | validation at the last step: M-F / Detect / C-F (%) | last two "
              "validations' M-F: change (points) | plateau | the same two on every val frame: M-F (%), change | "
              "plateau, every frame | checkpoint evaluated: step, its validation M-F / Detect / C-F (%) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def mdc(v):
         return f"{100 * v['M-F']:.1f} / {100 * v['Detect']:.1f} / {100 * v['C-F']:.1f}" if v else "–"
@@ -494,7 +494,7 @@ def training_lines(result: dict, plot: Path, machine: str) -> list[str]:
         last = f"{mdc(v['last'])} (step {v['last']['step']})" if v.get("last") else "–"
         best = f"step {v['evaluated_step']}: {mdc(v.get('evaluated_val'))}" if v.get("evaluated_step") else "–"
         change = v.get("last_change")
-        samples = t["steps"] * t.get("config", {}).get("optim", {}).get("batch_size", 0) or "–"
+        samples = t.get("samples") or t["steps"] * t.get("config", {}).get("optim", {}).get("batch_size", 0) or "–"
         check = result.get("plateau_check", {}).get(name)
         if check is None:
             full, full_plateau = "–", "–"
@@ -504,7 +504,7 @@ def training_lines(result: dict, plot: Path, machine: str) -> list[str]:
             full_plateau = "yes" if check["plateau"] else "**no**"
         else:
             full, full_plateau = f"not measured: {check['unavailable']}", "–"
-        lines.append(f"| {name} | {t['steps']} | {samples} | {t['train_s'] / 60:.1f} min | {last} | "
+        lines.append(f"| {name} | {t['steps']} | {samples} | {t.get('distinct_scenes', '–')} | {t['train_s'] / 60:.1f} min | {last} | "
                      f"{'–' if change is None else f'{100 * change:+.2f}'} | "
                      f"{'–' if change is None else ('yes' if abs(change) <= PLATEAU_M_F else '**no**')} | {full} | "
                      f"{full_plateau} | {best} |")

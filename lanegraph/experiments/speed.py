@@ -247,7 +247,7 @@ def bench_train(config: str | None = None, overrides: tuple[str, ...] = (), step
     import tempfile
 
     from lanegraph.config import load_config
-    from lanegraph.training.trainer import Trainer
+    from lanegraph.training.trainer import Trainer, build_train_sampler
 
     cfg = load_config(config, list(overrides))
     with tempfile.TemporaryDirectory(prefix="lanegraph-bench-train-") as tmp:
@@ -264,22 +264,13 @@ def bench_train(config: str | None = None, overrides: tuple[str, ...] = (), step
                 data_s, step_s = data_s + t1 - t0, step_s + t2 - t1
         batches.close()
         samples = steps * cfg.optim.batch_size
-        scenes = _scenes_visited(trainer, schedule_samples)
+        scenes = build_train_sampler(trainer.cfg, trainer.train_set).scenes_visited(schedule_samples)
     total = data_s + step_s
     return {"config": config or "defaults", "overrides": list(overrides), "steps": steps,
             "batch_size": cfg.optim.batch_size, "samples_per_hour": round(3600 * samples / total, 1),
             "data_s_per_sample": round(data_s / samples, 3), "step_s_per_sample": round(step_s / samples, 3),
             "schedule_samples": schedule_samples, "distinct_scenes": scenes,
             "training_scenes": len(trainer.train_set.sequences)}
-
-
-def _scenes_visited(trainer, samples: int) -> int:
-    """Distinct scenes among the first ``samples`` samples of a trainer's order (epochs in turn)."""
-    index, seen, n = trainer.train_set.index, set(), trainer.epoch_length()
-    for c in range(samples):
-        epoch, pos = divmod(c, n)
-        seen.add(index[trainer._order(epoch)[pos]][0])
-    return len(seen)
 
 
 def bench_train_pair(config: str | None, overrides: tuple[str, ...], other: tuple[str, ...], steps: int = 10,

@@ -76,6 +76,20 @@ def _init_distributed() -> tuple[int, int, int]:
     return world, dist.get_rank(), int(os.environ.get("LOCAL_RANK", "0"))
 
 
+def build_train_set(cfg: TrainConfig) -> LaneGraphDataset:
+    """The training samples of ``cfg.data`` (``data.train``'s train split, its frame sampling, ``cfg.seed``)."""
+    d = cfg.data
+    return LaneGraphDataset(open_sequences(d.train, "train", d.train_limit),
+                            FrameSampling(d.past, d.future, window_s=d.window_s, random_frames=d.random_frames),
+                            seed=cfg.seed)
+
+
+def build_train_sampler(cfg: TrainConfig, train_set: LaneGraphDataset) -> SceneGroupedSampler:
+    """The order a training of ``cfg`` visits ``train_set`` in (``data.scenes_at_once``, ``data.samples_per_scene``)."""
+    d = cfg.data
+    return SceneGroupedSampler(train_set, cfg.seed, d.scenes_at_once, d.samples_per_scene)
+
+
 def mixed_precision_dtype(device: torch.device) -> torch.dtype | None:
     """The autocast dtype for ``device``: bfloat16 on GPUs that have it (float16, with loss scaling,
     on older ones) and on CPUs with native bfloat16 (AVX512-BF16 / AMX, about 1.6× faster here);
@@ -128,9 +142,7 @@ class Trainer:
             os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
         torch.manual_seed(cfg.seed)
         d = cfg.data
-        self.train_set = LaneGraphDataset(open_sequences(d.train, "train", d.train_limit),
-                                          FrameSampling(d.past, d.future, window_s=d.window_s,
-                                                        random_frames=d.random_frames), seed=cfg.seed)
+        self.train_set = build_train_set(cfg)
         val_sequences = open_sequences(d.val, "val", d.val_limit)
         if d.val_in_memory:
             val_sequences = cached_sequences(val_sequences, max_frames=None)
@@ -178,8 +190,7 @@ class Trainer:
 
     # ----------------------------------------------------------------- data
     def _sampler(self) -> SceneGroupedSampler:
-        d = self.cfg.data
-        return SceneGroupedSampler(self.train_set, self.cfg.seed, d.scenes_at_once, d.samples_per_scene)
+        return build_train_sampler(self.cfg, self.train_set)
 
     def _order(self, epoch: int) -> list[int]:
         if epoch not in self._orders:

@@ -237,6 +237,20 @@ def test_samples_per_scene_caps_each_scene_and_visits_every_scene_each_epoch():
     assert list(again) == epochs[1]  # reproducible from (seed, epoch)
 
 
+def test_scenes_visited_counts_the_scenes_of_the_first_samples_of_the_order_across_epochs():
+    """Two scenes at a time over four: 10 samples come from 2 scenes, a whole epoch from all 4, five epochs from
+    the same 4; one scene at a time with each capped at 2 samples: 3 samples come from 2 scenes."""
+    sampler = SceneGroupedSampler(_fake_dataset([5] * 4), seed=0, scenes_at_once=2)
+    assert [sampler.scenes_visited(n) for n in (0, 1, 10, 20, 100)] == [0, 1, 2, 4, 4]
+    capped = SceneGroupedSampler(_fake_dataset([5] * 4), seed=0, scenes_at_once=1, samples_per_scene=2)
+    assert len(capped) == 8 and capped.scenes_visited(8) == 4 and capped.scenes_visited(3) == 2
+    first = list(capped)  # read off the order itself: the scenes of epoch 0's first 5 samples
+    assert capped.scenes_visited(5) == len({i // 5 for i in first[:5]}) == 3  # item i belongs to scene i // 5
+    capped.set_epoch(1)
+    assert capped.scenes_visited(5) == 3 and capped.scenes_visited(10) == 4  # from epoch 0, whatever the sampler's
+    assert SceneGroupedSampler(_fake_dataset([]), seed=0).scenes_visited(10) == 0
+
+
 def test_without_a_cap_the_order_is_the_one_earlier_releases_trained_with():
     ds = _fake_dataset([7, 5, 9])
     capped = SceneGroupedSampler(ds, seed=3, scenes_at_once=2, samples_per_scene=None)

@@ -59,8 +59,13 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     plateau = json.loads((record / "plateau-check.json").read_text())
     assert list(plateau) == [r.name for r in RUNS if r.group == "main"] == ["stsu-seed1", "stsu", "ours-seed1", "ours", "stetr"]
     assert all("its only validation is at step 2" in c["unavailable"] for c in plateau.values())
-    rows = {r[0]: r for r in markdown_table(text, "| run | steps | samples |")}
-    assert rows["stsu"][7].startswith("not measured: its only validation is at step 2") and rows["ours-ablation0"][7] == "–"
+    rows = {r[0]: r for r in markdown_table(text, "| run | steps | samples | distinct scenes |")}
+    assert rows["stsu"][8].startswith("not measured: its only validation is at step 2") and rows["ours-ablation0"][8] == "–"
+    # Each run's samples and the scenes they come from (the smoke run's train split is its first 2 scenes).
+    recorded = json.loads((record / "training.json").read_text())
+    for name, t in recorded.items():
+        assert t["samples"] == t["steps"] * t["config"]["optim"]["batch_size"] and 1 <= t["distinct_scenes"] <= 2, name
+        assert rows[name][2:4] == [str(t["samples"]), str(t["distinct_scenes"])], name
     sec = out["seconds"]
     assert sec["total"] >= sec["train"] > 0
     whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*CPU time ([\d.]+) h .*evaluation ([\d.]+) min "
@@ -253,6 +258,34 @@ def test_a_training_in_progress_kept_in_the_record_resumes_in_a_fresh_run_folder
         if a.is_floating_point():
             torch.testing.assert_close(b, a, msg=k, rtol=1e-2, atol=1e-3)
     assert not restore_progress(tmp_path / "nothing-kept", tmp_path / "other")
+
+
+def test_a_run_recorded_before_its_scene_count_gets_it_read_off_its_training_order(tmp_path):
+    """A record entry without ``samples``/``distinct_scenes`` gets both on read-back, written to the record."""
+    from pathlib import Path
+
+    from lanegraph.config import config_to_dict
+    from lanegraph.data.dataset import SceneGroupedSampler
+    from lanegraph.experiments.paper_benchmark import _train
+    from lanegraph.experiments.paper_plan import RUNS, PaperSettings, paper_configs, run_config
+    from lanegraph.training.trainer import build_train_set
+
+    configs = paper_configs(Path(__file__).resolve().parents[2] / "configs")
+    run = next(r for r in RUNS if r.name == "stsu-seed1")
+    cfg = run_config(run, configs, smoke=True)
+    record = tmp_path / "record"
+    record.mkdir()
+    older = {"checkpoint": None, "train_s": 9.0, "steps": cfg.optim.steps, "config": config_to_dict(cfg)}
+    (record / "training.json").write_text(json.dumps({run.name: older}))
+    entry = _train(run, configs, tmp_path / "run", record, PaperSettings(smoke=True), progress=False)
+    samples = cfg.optim.steps * cfg.optim.batch_size
+    train = build_train_set(cfg)
+    order = list(SceneGroupedSampler(train, 1, cfg.data.scenes_at_once, cfg.data.samples_per_scene))
+    assert len(order) >= samples  # one epoch holds the schedule: its scenes are those of the order's first samples
+    assert entry["samples"] == samples and entry["distinct_scenes"] == len({train.index[i][0] for i in order[:samples]})
+    assert json.loads((record / "training.json").read_text())[run.name] == older | {
+        "samples": samples, "distinct_scenes": entry["distinct_scenes"]}
+    assert not (tmp_path / "run" / run.name).exists()  # nothing trained
 
 
 def test_a_model_trained_on_another_schedule_is_refused_not_mixed_in(tmp_path):
