@@ -1,7 +1,6 @@
-# Third stage of the shipped model (lanegraph/shipped/synthetic), after configs/synthetic.yaml (into runs/synthetic)
-# and configs/synthetic-finetune.yaml (into runs/synthetic-finetune): 1,000 steps from the second stage's
-# best weights at a lower rate, with the association loss weighted twice as much (the second stage's
-# connectivity, C-F, lagged its lane geometry, M-F), other batches (seed 2).
+# The shipped model (lanegraph/shipped/synthetic): `lanegraph bench paper`'s run `ours`, seed 0 — this is
+# configs/paper-ours.yaml, the architecture of configs/synthetic.yaml trained as the paper trains it (a
+# random 1 to 3 frames per sample within ±3 s, unseen BEV tokens masked), 18,000 samples from 900 scenes.
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours
@@ -13,6 +12,7 @@ model:
   output_stride: 8
   aggregation: max
   alignment: resample       # per-frame maps in their own BEV: cacheable for streaming
+  mask_unseen: true         # BEV tokens no frame saw kept out of attention
   bev_resolution_m: 0.5
   bev_downsample: 4
   d_model: 128
@@ -22,29 +22,32 @@ model:
   n_decoder: 3
   n_queries: 40
   dropout: 0.1
+  attention_dropout: 0.0    # the fused attention kernel (training speed; docs/training.md)
+  frozen_stem: true         # ImageNet stem kept as loaded (training speed; docs/training.md)
 data:
   train: synthetic:train
   val: synthetic:val
-  val_limit: 10
+  val_frames_per_sequence: 6  # all 50 val sequences, 6 keyframes each: every road kind and terrain
+  val_in_memory: true
   past: 1
   future: 1
-  window_s: 2.0
+  window_s: 3.0            # the test's ±2 s inside the training offsets, not at their edge
+  random_frames: true      # 1 to 3 frames, the reference always: one checkpoint for every window
   eval_spacing_s: 2.0
   scenes_at_once: 8
+  samples_per_scene: 20    # 18,000 samples visit 900 scenes
 optim:
-  lr: 1.0e-4
+  lr: 3.0e-4
   weight_decay: 1.0e-4
   grad_clip: 1.0
   batch_size: 2
-  steps: 1000
+  steps: 9000             # 18,000 samples at batch 2
   schedule: cosine
-  warmup_steps: 50
-  init_from: runs/synthetic-finetune/best.json
+  warmup_steps: 200
   backbone_lr_scale: 0.5
   aux_loss: true
   centerline_loss_weight: 1.0
-  loss_weights: {class: 3.0, control_l1: 3.0, chamfer: 3.0, endpoints: 1.0, assoc: 4.0, end_to_start: 1.0}
-seed: 2
-val_every: 500
+seed: 0
+val_every: 2250
 checkpoint_every: 200
 log_every: 20

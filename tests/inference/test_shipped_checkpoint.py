@@ -18,15 +18,20 @@ def test_the_shipped_checkpoint_is_small_verified_and_streamable():
     model, config, metadata = load_model(SHIPPED_CHECKPOINT)
     assert config.model.kind == "ours" and model.alignment == "resample"
     # The training the files beside it describe: its config is synthetic.yaml, and its log's validation rows
-    # say it is the best one (the trainer's rule), here the run's last step.
+    # say it is the best one (the trainer's rule).
     from lanegraph.config import load_config
 
     assert load_config(SHIPPED_CHECKPOINT.parent / "synthetic.yaml") == config
     log = [json.loads(line) for line in (SHIPPED_CHECKPOINT.parent / "synthetic-log.jsonl").read_text().splitlines()]
     val = {row["step"]: row["val"] for row in log if "val" in row}
-    assert metadata["step"] == config.optim.steps == max(val)
-    assert metadata["val"] == val[metadata["step"]]
+    assert max(val) == config.optim.steps and metadata["val"] == val[metadata["step"]]
     assert metadata["best_M-F"] == metadata["val"]["M-F"] == max(v["M-F"] for v in val.values())
+    # It is the benchmark's Ours, and it beats the checkpoint it replaced on every val frame (its model card).
+    check = json.loads((Path(__file__).resolve().parents[2] / "results" / "paper" / "shipped-check.json").read_text())
+    assert check["beats"] and check["sequences"] == 50
+    for frames, key in (("3_frames", "Ours(3)"), ("1_frame", "Ours(1)")):
+        assert metadata[f"val_all_{frames}"]["M-F"] == check["benchmark"][key]["M-F"] > check["shipped"][key]["M-F"]
+        assert metadata[f"val_all_{frames}"]["samples"] == 2050
 
 
 def test_demo_runs_the_shipped_checkpoint(tmp_path):
@@ -39,43 +44,49 @@ def test_demo_runs_the_shipped_checkpoint(tmp_path):
     assert (tmp_path / "demo.png").stat().st_size > 50_000 and len(list((tmp_path / "pictures").glob("*.png"))) == 25
 
 
-# The shipped model's outputs on synthetic:val sample 1, recorded before model.mask_unseen,
-# data.random_frames and encoder-skips-padding existed: the defaults keep them.
+# The shipped model's outputs on synthetic:val sample 1 (3 frames 2 s apart), recorded when it was shipped:
+# a change to the model's code that moves them fails here.
 SHIPPED_CONTROL_POINTS_Q0_3 = [
-    0.3782840073108673, 0.5827944874763489, 0.39091649651527405, 0.6923301219940186, 0.41842976212501526,
-    0.8480661511421204, 0.4898986518383026, 0.2226335108280182, 0.486205130815506, 0.2610670030117035,
-    0.5048078298568726, 0.2990628182888031, 0.10525034368038177, 0.04556189477443695, 0.10199347883462906,
-    0.08498881012201309, 0.13206373155117035, 0.06923159211874008, 0.4700500965118408, 0.3394358158111572,
-    0.45547544956207275, 0.2191457450389862, 0.4870784878730774, 0.05677635222673416]
+    0.34520071744918823, 0.5040990710258484, 0.37266209721565247, 0.6777522563934326, 0.3929767608642578,
+    0.8452139496803284, 0.5828516483306885, 0.26336348056793213, 0.6426620483398438, 0.20879344642162323,
+    0.6877877116203308, 0.18259376287460327, 0.36150190234184265, 0.3359716236591339, 0.28052785992622375,
+    0.16573379933834076, 0.1881115883588791, 0.05736062675714493, 0.456459641456604, 0.34482017159461975,
+    0.4261736273765564, 0.15314063429832458, 0.40986567735671997, 0.013607618398964405]
 SHIPPED_EXISTENCE_Q0_3 = [
-    -0.2780747413635254, 3.8932509422302246, -10.199939727783203, -1.0824717283248901, 4.95252799987793,
-    -8.54008960723877, 0.4361432194709778, 2.79801344871521, -8.505099296569824, -0.5613703727722168,
-    3.8677785396575928, -10.302475929260254]
-SHIPPED_SUMS = {"control_points": 85.60008985528839, "existence_logits": -209.6430451311171,
-                "edge_logits": -4697.081222649664}
+    -0.9471204280853271, 3.370394706726074, -7.277858257293701, -1.0870299339294434, 4.652308464050293,
+    -6.79911994934082, -0.9752912521362305, 3.3105673789978027, -6.269096851348877, -1.1595996618270874,
+    4.15822696685791, -6.969018936157227]
+SHIPPED_SUMS = {"control_points": 85.81613467667921, "existence_logits": -153.41712129116058,
+                "edge_logits": -5255.2955913469195}
 
 
-def test_the_new_options_default_to_the_shipped_checkpoints_outputs():
+def test_the_shipped_checkpoints_outputs_stay_and_a_config_from_before_the_options_loads_them_off():
     import torch
 
+    from lanegraph.config import config_from_dict
     from lanegraph.data.batch import collate_samples
     from lanegraph.data.dataset import FrameSampling, LaneGraphDataset, open_sequences
 
     meta, _ = read_checkpoint(SHIPPED_CHECKPOINT)
-    assert "mask_unseen" not in meta["config"]["model"] and "random_frames" not in meta["config"]["data"]
     model, config, _ = load_model(SHIPPED_CHECKPOINT)
-    assert not config.model.mask_unseen and not model.mask_unseen and not config.data.random_frames
+    assert config.model.mask_unseen and model.mask_unseen and config.data.random_frames  # trained as the paper
     model.eval()
     ds = LaneGraphDataset(open_sequences("synthetic:val", "val", 1), FrameSampling(1, 1, spacing_s=2.0))
     b = collate_samples([ds[1]])
     with torch.no_grad():
         out = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, ref=b.ref)
-        model.mask_unseen = True  # the option changes them (the comparison below can fail)
-        masked = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, ref=b.ref)
+        model.mask_unseen = False  # the option changes them (the comparison below can fail)
+        unmasked = model(b.images, b.K, b.cam_from_ref_ground, b.frame_mask, ref=b.ref)
     cp = torch.tensor(SHIPPED_CONTROL_POINTS_Q0_3)
     torch.testing.assert_close(out["control_points"][0, :4].flatten(), cp, rtol=0, atol=1e-5)
     torch.testing.assert_close(out["existence_logits"][0, :4].flatten(), torch.tensor(SHIPPED_EXISTENCE_Q0_3),
                                rtol=0, atol=1e-4)
     for k, want in SHIPPED_SUMS.items():
         assert abs(float(out[k].double().sum()) - want) <= 1e-5 * abs(want), k
-    assert (masked["control_points"][0, :4].flatten() - cp).abs().max() > 1e-3
+    assert (unmasked["control_points"][0, :4].flatten() - cp).abs().max() > 1e-3
+    # A checkpoint written before the options existed (release 0.2's) has neither key: it loads with both off,
+    # the behaviour it was trained with.
+    older = json.loads(json.dumps(meta["config"]))
+    del older["model"]["mask_unseen"], older["data"]["random_frames"]
+    before = config_from_dict(older)
+    assert not before.model.mask_unseen and not before.data.random_frames
