@@ -1,6 +1,6 @@
 # Ours for `lanegraph bench paper`: the architecture of configs/synthetic.yaml (the shipped model's first
 # stage) trained as the paper trains it — a random 1 to 3 frames per sample within ±3 s, unseen BEV tokens
-# masked — for 18,000 samples from 900 scenes, validated on all 50 val sequences. The benchmark's ablation
+# masked — for 18,000 samples from 904 scenes, validated on all 50 val sequences. The benchmark's ablation
 # rows turn random_frames, mask_unseen and the ±3 s window off again (paper_plan.ABLATION_ROWS).
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
@@ -36,7 +36,7 @@ data:
   random_frames: true      # 1 to 3 frames, the reference always: one checkpoint for every window
   eval_spacing_s: 2.0
   scenes_at_once: 8
-  samples_per_scene: 20    # 18,000 samples visit 900 scenes
+  samples_per_scene: 20    # 18,000 samples visit 904 scenes (groups of 8 shuffled together)
 optim:
   lr: 3.0e-4
   weight_decay: 1.0e-4

@@ -26,7 +26,7 @@ data:
   window_s: 2.0
   eval_spacing_s: 2.0
   scenes_at_once: 8
-  samples_per_scene: 20    # 18,000 samples visit 900 scenes
+  samples_per_scene: 20    # 18,000 samples visit 904 scenes (groups of 8 shuffled together)
 optim:
   lr: 3.0e-4
   weight_decay: 1.0e-4

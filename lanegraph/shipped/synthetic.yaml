@@ -1,6 +1,6 @@
 # The shipped model (lanegraph/shipped/synthetic): `lanegraph bench paper`'s run `ours`, seed 0 — this is
 # configs/paper-ours.yaml, the architecture of configs/synthetic.yaml trained as the paper trains it (a
-# random 1 to 3 frames per sample within ±3 s, unseen BEV tokens masked), 18,000 samples from 900 scenes.
+# random 1 to 3 frames per sample within ±3 s, unseen BEV tokens masked), 18,000 samples from 904 scenes.
 # Run from the repository root with ../shared beside it (the ImageNet MobileNetV2 weights).
 model:
   kind: ours
@@ -35,7 +35,7 @@ data:
   random_frames: true      # 1 to 3 frames, the reference always: one checkpoint for every window
   eval_spacing_s: 2.0
   scenes_at_once: 8
-  samples_per_scene: 20    # 18,000 samples visit 900 scenes
+  samples_per_scene: 20    # 18,000 samples visit 904 scenes (groups of 8 shuffled together)
 optim:
   lr: 3.0e-4
   weight_decay: 1.0e-4
