@@ -86,6 +86,9 @@ def test_bench_model_times_one_three_and_five_frames(tiny_checkpoint):
     assert set(out["ms_per_output"]["recompute"]) == {"1", "3", "5"}
     assert all(v > 0 for v in out["ms_per_output"]["recompute"].values())
     assert "streaming" not in out["ms_per_output"]  # the tiny checkpoint uses alignment=warp
+    from lanegraph.experiments.speed import machine_description
+
+    assert out["machine"] == machine_description()  # the CPU the numbers belong to
 
 
 def test_bench_model_streams_a_resample_model(tiny_resample_checkpoint):

@@ -576,7 +576,7 @@ def _future_frames(checkpoint: str | None, run: Run, seqs: Callable[[], list], r
 
 
 def _speed(checkpoint: str, settings: PaperSettings) -> dict:
-    from lanegraph.experiments.speed import bench_model
+    from lanegraph.experiments.speed import bench_model, machine_description
 
     # STSU sees the reference frame alone, whatever T is: timing it at T = 3 or 5 times the same pass again.
     kind = json.loads(Path(checkpoint).read_text(encoding="utf-8"))["config"]["model"]["kind"]
@@ -584,20 +584,6 @@ def _speed(checkpoint: str, settings: PaperSettings) -> dict:
     ms = bench_model(checkpoint, frames=(1,) if kind == "stsu" else (1, 3, 5),
                      repeats=1 if settings.smoke else settings.speed_repeats, streaming_frames=(1, 3, 5))["ms_per_output"]
     return {"ms_per_output": ms, "bench_s": round(time.time() - t0, 1), "machine": machine_description()}
-
-
-def machine_description() -> str:
-    """The machine a stage ran on, as the document names it (recorded with each timing)."""
-    import os
-    import platform
-
-    return f"{platform.machine() or 'unknown'} CPU, {os.cpu_count()} cores, torch {_torch_version()}"
-
-
-def _torch_version() -> str:
-    import torch
-
-    return torch.__version__.split("+")[0]
 
 
 def stage_seconds(trained: dict, evals: dict, speed: dict, shipped: dict | None = None,

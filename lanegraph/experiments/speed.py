@@ -6,6 +6,32 @@ import os
 import time
 
 
+def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str | None:
+    """The CPU's model name as the kernel reports it (``cpuinfo``), or the platform's; None if neither says.
+    Timings of the same code differ between CPUs by more than between runs: each timing names it."""
+    import platform
+
+    try:
+        with open(cpuinfo, encoding="utf-8") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip() or None
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def machine_description() -> str:
+    """The machine a timing ran on, as records and documents name it: architecture, CPU model, cores, torch."""
+    import platform
+
+    import torch
+
+    model = cpu_model()
+    return (f"{platform.machine() or 'unknown'} CPU{f' ({model})' if model else ''}, {os.cpu_count()} cores, "
+            f"torch {torch.__version__.split('+')[0]}")
+
+
 def _one_core() -> None:
     """Pin the process to one core and one thread, as the targets are stated per core."""
     try:
@@ -191,7 +217,7 @@ def bench_model(checkpoint: str | None = None, frames: tuple[int, ...] = (1, 3, 
         if onnx_ms is not None:
             ms["onnxruntime_streaming"] = onnx_ms
     m = config.model
-    result.update({"device": device, "threads": torch.get_num_threads(),
+    result.update({"device": device, "threads": torch.get_num_threads(), "machine": machine_description(),
                    "model": {"kind": m.kind, "backbone": m.backbone, "input": f"{m.image_width}x{m.image_height}",
                              "alignment": getattr(m, "alignment", "warp"), "frames_given": f"{width}x{height}"},
                    "repeats": repeats})
@@ -270,7 +296,7 @@ def bench_train(config: str | None = None, overrides: tuple[str, ...] = (), step
             "batch_size": cfg.optim.batch_size, "samples_per_hour": round(3600 * samples / total, 1),
             "data_s_per_sample": round(data_s / samples, 3), "step_s_per_sample": round(step_s / samples, 3),
             "schedule_samples": schedule_samples, "distinct_scenes": scenes,
-            "training_scenes": len(trainer.train_set.sequences)}
+            "training_scenes": len(trainer.train_set.sequences), "machine": machine_description()}
 
 
 def bench_train_pair(config: str | None, overrides: tuple[str, ...], other: tuple[str, ...], steps: int = 10,
