@@ -416,6 +416,35 @@ def behind_lines(evals: dict) -> list[str]:
     return lines
 
 
+def stability_lines(evals: dict) -> list[str]:
+    """The section on how steady each method's graphs are from one test frame to the next (each seed), beside
+    its M-F; [] when no evaluation measured it (records from before :mod:`lanegraph.metrics.stability`)."""
+    steady = [k for k in METHODS if any("stability" in evals.get(k + s, {}) for s in SEED_SUFFIXES)]
+    if not steady:
+        return []
+    seeds = [s for s in SEED_SUFFIXES if any(k + s in evals for k in steady)]
+    names = " / ".join("seed 0" if not s else s.strip() for s in seeds)
+    pairs = next(evals[k + s]["stability"]["frame_pairs"] for k in steady for s in seeds
+                 if "stability" in evals.get(k + s, {}))
+
+    def cells(key: str, value) -> str:
+        return " / ".join("–" if "stability" not in evals.get(key + s, {}) else value(evals[key + s]) for s in seeds)
+
+    lines = ["", "## Steadiness of the benchmark's models", "",
+             f"How much each frame's decided graph disagrees with the next frame's in the world, over the area both "
+             f"see (`lanegraph.metrics.stability`, docs/metrics.md), pooled over the {pairs:,} pairs of consecutive "
+             f"test frames ({names}). Chamfer: how far a lane matched in both frames moves; flicker: the share of the "
+             "lanes in that area that one frame of the pair has and the other does not; edge flips: the share of "
+             "ordered pairs of matched lanes whose edge one frame has and the other does not. Lower is steadier. The record keeps these "
+             "pooled only, so they have no sequence bootstrap.", "",
+             "| Method | Frames | M-F | Chamfer (m) | flicker | edge flips |", "|---|---|---|---|---|---|"]
+    shown = (lambda e: f"{100 * e['M-F']:.2f}", lambda e: f"{e['stability']['chamfer_m']:.2f}",
+             lambda e: f"{100 * e['stability']['flicker']:.1f} %", lambda e: f"{100 * e['stability']['edge_flips']:.1f} %")
+    for key in steady:
+        lines.append(f"| {key.split('(')[0]} | {_frames(key)} | " + " | ".join(cells(key, v) for v in shown) + " |")
+    return lines
+
+
 def road_kind_lines(result: dict) -> list[str]:
     """The section of each method's numbers by kind of road (:func:`~lanegraph.experiments.paper_claims.road_breakdown`;
     [] for a record without the test sequences' kinds)."""
@@ -541,6 +570,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
         or "the machine that ran it"
     lines = method_table_lines(result, command) + second_seed_lines(evals) + claim_lines(evals) + behind_lines(evals)
     lines += road_kind_lines(result)
+    lines += stability_lines(evals)
     lines += failure_case_lines(result.get("failure_cases"))
     lines += edge_outcome_lines(result.get("edge_outcomes"))
     lines += postmerge_extension_lines(result.get("postmerge_extensions"))

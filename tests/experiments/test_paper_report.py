@@ -112,3 +112,20 @@ def test_each_comparison_is_shown_on_both_seeds_with_their_spread():
     d0 = 100 * (evals["Ours(3)"]["M-F"] - evals["Ours(1)"]["M-F"])
     assert rows[("Ours(3) − Ours(1)", "M-F")][3:] == [f"{d0:+.2f}", "+0.00", f"{abs(d0):.2f}"]
     assert ("STETR(3) − STSU(1)", "C-F") in rows  # STETR's one model in both pairings
+
+
+def test_the_steadiness_section_shows_each_seed_and_skips_records_without_it():
+    from lanegraph.experiments.paper_report import stability_lines
+
+    evals = fake_evaluations()
+    assert stability_lines(evals) == []  # a record from before the stability measures
+    for k, key in enumerate(("STSU(1)", "Ours(3)")):
+        evals[key] = evals[key] | {"stability": {"chamfer_m": 0.7 + 0.01 * k, "flicker": 0.25 - 0.05 * k,
+                                                 "edge_flips": 0.02, "frame_pairs": 2000, "matched_lanes": 10}}
+    evals["STSU(1) seed 1"] = evals["STSU(1)"] | {"stability": evals["STSU(1)"]["stability"] | {"flicker": 0.125}}
+    lines = stability_lines(evals)
+    assert "2,000 pairs" in "\n".join(lines) and "seed 0 / seed 1" in "\n".join(lines)
+    rows = markdown_table("\n".join(lines), "| Method | Frames | M-F | Chamfer (m) |")
+    mf = lambda key: f"{100 * evals[key]['M-F']:.2f}"
+    assert rows == [["STSU", "1", f"{mf('STSU(1)')} / {mf('STSU(1) seed 1')}", "0.70 / 0.70", "25.0 % / 12.5 %", "2.0 % / 2.0 %"],
+                    ["Ours", "3", f"{mf('Ours(3)')} / –", "0.71 / –", "20.0 % / –", "2.0 % / –"]]
