@@ -251,7 +251,10 @@ def write_picture(path: str | Path, picture: np.ndarray) -> None:
 
     from lanegraph.atomic_files import atomic_write_bytes
 
-    ok, data = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR))
+    # zlib level 3: about 40 % smaller than OpenCV's default on the benchmark's pictures of rendered frames, for
+    # about 0.1 s more on one of 2,700 × 1,500 pixels (the documents' pictures are committed, and every
+    # version stays in every clone).
+    ok, data = cv2.imencode(".png", cv2.cvtColor(picture, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 3])
     if not ok:
         raise OSError(f"{path}: could not encode the picture")
     atomic_write_bytes(path, data.tobytes())
