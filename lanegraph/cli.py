@@ -492,15 +492,19 @@ def _bench_paper(args: argparse.Namespace) -> dict:
         f" --out {args.out}" if args.out else "") + (f" --record {args.record}" if args.record else "") + (
         f" --markdown {args.markdown}" if args.markdown else "") + (f" --configs {args.configs}" if args.configs else "")
     out, record, doc = paper_paths(args.out, args.record, args.markdown, args.smoke)
-    check_can_create(out, folder=True)
-    check_can_create(record, folder=True)
+    if not args.report_only:
+        check_can_create(out, folder=True)
+        check_can_create(record, folder=True)
     check_can_create(doc)
     plot = str(Path(doc).parent / "img" / "ablation.png")
     full = run_paper_benchmark(out_dir=out, doc=doc, plot=plot, settings=PaperSettings(smoke=args.smoke),
                                progress=not args.json, command=command, record_dir=record,
-                               configs_dir=args.configs or "configs")
-    return {"results": doc, "plot": plot, "evaluations": {k: full["evaluations"][k] for k in METHODS},
-            "seconds": full["seconds"]}
+                               configs_dir=args.configs or "configs", report_only=args.report_only)
+    evaluations = {k: full["evaluations"][k] for k in METHODS}
+    if not args.json:  # the headline numbers; --json has every counter
+        evaluations = {k: {m: round(100 * e[m], 2) for m in ("M-F", "Detect", "C-F")} for k, e in evaluations.items()}
+    return {"results": doc, "plot": plot, "evaluations": evaluations, "seconds": full["seconds"]} | (
+        {"pending": full["pending"]} if full["pending"] else {})
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -766,6 +770,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "docs/results.md without --out); its pictures go to img/ beside it")
     b.add_argument("--configs", metavar="DIR", help="folder of the models' training configs (paper-stsu.yaml, "
                    "synthetic.yaml, paper-stetr.yaml; default: configs, the repository's, from its root)")
+    b.add_argument("--report-only", action="store_true", help="train, evaluate and time nothing: write the document "
+                   "from the record as it stands, naming the runs not trained yet (seconds)")
 
     ex = sub.add_parser("export", help="export a checkpoint to ONNX (per-frame encoder + aggregation for T frames)",
                         description="Write FILE.onnx (aggregation and heads for --frames frames) and FILE.encoder.onnx "

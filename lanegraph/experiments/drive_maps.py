@@ -114,7 +114,9 @@ def _keep_graphs(cache, name: str, made_by: dict, graphs, seconds: float) -> Non
         return
     Path(cache).mkdir(parents=True, exist_ok=True)
     write_lane_graphs(Path(cache) / f"{name}.jsonl", graphs)
-    atomic_write_text(Path(cache) / f"{name}.json", json.dumps({"made_by": made_by, "predict_s": round(seconds, 3),
+    # The time unrounded: a rerun from the cache sums the same seconds and reports the same total (rounded
+    # here, a sum could round to the next hundredth).
+    atomic_write_text(Path(cache) / f"{name}.json", json.dumps({"made_by": made_by, "predict_s": seconds,
                                                                  "frames": len(graphs)}) + "\n")
 
 

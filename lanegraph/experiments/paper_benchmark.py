@@ -49,6 +49,7 @@ from lanegraph.data.dataset import cached_sequences
 from lanegraph.errors import InputError
 from lanegraph.experiments.paper_claims import sequence_m_f
 from lanegraph.experiments.paper_plan import (
+    METHODS,
     RUNS,
     SEED_SUFFIXES,
     STSU_EVALS,
@@ -363,21 +364,28 @@ class _RenderedSplits:
 def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "docs/results.md",
                         plot: str | Path = "docs/img/ablation.png", settings: PaperSettings = PaperSettings(),
                         progress: bool = True, command: str = "lanegraph bench paper",
-                        record_dir: str | Path = "results/paper", configs_dir: str | Path = "configs") -> dict:
+                        record_dir: str | Path = "results/paper", configs_dir: str | Path = "configs",
+                        report_only: bool = False) -> dict:
     """Every stage, model by model (train, evaluate, time), then the document.
 
     ``record_dir`` keeps what each finished stage measured — the evaluated checkpoints (weights only), the
     training logs and times, the evaluations and timings — and every stage found there is read back, so a
     run goes on from wherever it stopped, in a fresh clone too once the record is committed. ``out_dir``
     holds the training runs in progress (optimizer state; not committed). ``configs_dir`` holds the models'
-    configs (:data:`~lanegraph.experiments.paper_plan.CONFIGS`).
+    configs (:data:`~lanegraph.experiments.paper_plan.CONFIGS`). ``report_only``: nothing is trained,
+    evaluated or timed; the document is written from the record as it stands, naming the runs it does not
+    hold yet (``pending``); an InputError if the record lacks an evaluation the tables need.
     """
     from lanegraph.data.synthetic_splits import road_kinds
 
-    configs = paper_configs(configs_dir)
+    configs = {} if report_only else paper_configs(configs_dir)
     out, record = Path(out_dir), Path(record_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    record.mkdir(parents=True, exist_ok=True)
+    if report_only and not (record / TRAINING).exists():
+        raise InputError(f"{record / TRAINING}: not found; --report-only writes the document from a record that "
+                         "`lanegraph bench paper` made (--record DIR)")
+    if not report_only:
+        out.mkdir(parents=True, exist_ok=True)
+        record.mkdir(parents=True, exist_ok=True)
     t_start = time.time()
     limit = 1 if settings.smoke else settings.eval_limit
     frames = _RenderedSplits(settings.eval_split, limit, 1 if settings.smoke else 50)
@@ -386,8 +394,18 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     plateau, edges = _read_stage(record, PLATEAU_CHECK, {}), _read_stage(record, EDGE_OUTCOMES, {})
     extensions = _read_stage(record, POSTMERGE_EXTENSIONS, None)
     future = {name: _read_stage(record, file, None) for name, (_, file) in FUTURE_FRAMES.items()}
-    trained, shipped = {}, None
+    trained, shipped, pending = {}, None, []
+    recorded = _read_stage(record, TRAINING, {}) if report_only else {}
     for run in RUNS:
+        if report_only:
+            entry = recorded.get(run.name)
+            if entry is None:
+                pending.append(run.name)
+            else:
+                trained[run.name] = _recorded(entry, record, stage_folder(record, run.name))
+            if run.name == SHIPPED_RIVAL:
+                shipped = _read_stage(record, SHIPPED_CHECK, None)
+            continue
         trained[run.name] = _train(run, configs, out, record, settings, progress)
         checkpoint = trained[run.name]["checkpoint"]
         for label, (p, f, method) in run.evaluations.items():
@@ -449,14 +467,16 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             trained[run.name]["checkpoint"] = None
     every_eval = evals  # with the grids' own entries, whose times stage_seconds counts
     evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
-    for suffix in {r.suffix for r in RUNS if r.model == "ours"}:
+    for suffix in {r.suffix for r in RUNS if r.model == "ours" and r.name in trained}:
         evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
+    if report_only:
+        _check_reportable(record, evals)
     kinds = road_kinds(settings.eval_split, limit)
     val_kinds = road_kinds("val", 1 if settings.smoke else 50)  # the validation the main configs use
     ablation_plot(evals, plot)
     training_plot(record, tuple(trained), Path(plot).with_name(TRAINING_PICTURE), plateau)
     failures = _failure_cases(trained, evals, kinds, settings, limit, frames.rendered_test, record / FAILURE_CASES,
-                              Path(plot).with_name(FAILURE_PICTURE))
+                              Path(plot).with_name(FAILURE_PICTURE), draw=not report_only)
     edges = {k: edges[k] for k, _, _ in _edge_outcome_tallies() if k in edges}
     seconds = stage_seconds(trained, every_eval, speed, shipped, plateau,
                             later=[failures, extensions, *future.values(), *edges.values()])
@@ -467,7 +487,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
               "plateau_check": plateau, "road_kinds": kinds, "val_road_kinds": val_kinds, "failure_cases": failures, "edge_outcomes": edges,
               "postmerge_extensions": extensions,
-              "future_frames": {FUTURE_FRAMES[name][0]: f for name, f in future.items() if f is not None}}
+              "future_frames": {FUTURE_FRAMES[name][0]: f for name, f in future.items() if f is not None},
+              "pending": pending}
     result["out_dir"] = str(record)
     old = Path(doc).read_text(encoding="utf-8") if Path(doc).exists() else ""
     atomic_write_text(doc, results_markdown(result, command, Path(plot)) + hand_written_part(old))
@@ -476,16 +497,18 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
 
 
 def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSettings, limit: int, seqs: list | None,
-                   record_path: Path, picture: Path) -> dict | None:
+                   record_path: Path, picture: Path, draw: bool = True) -> dict | None:
     """Seed 0's Ours(3) against STSU(1): for each kind of road, the test sequence and frame where Ours trails
     most (:mod:`lanegraph.experiments.failure_cases`), drawn into ``picture`` and kept in ``record_path``
     (``cases``, and ``eval_s`` the seconds it took); read back while both exist. None before both models are
-    trained and evaluated."""
+    trained and evaluated, or when it is not there and ``draw`` is off."""
     from lanegraph.data.synthetic_splits import benchmark_sequences
     from lanegraph.experiments.failure_cases import Contender, case_record, failure_picture, worst_sequences
 
     if record_path.exists() and picture.exists():
         return json.loads(record_path.read_text(encoding="utf-8"))
+    if not draw:
+        return None
     ours, stsu = evals.get("Ours(3)"), evals.get("STSU(1)")
     ours_ckpt, stsu_ckpt = (trained.get(n, {}).get("checkpoint") for n in ("ours", "stsu"))
     if not (ours and stsu and ours_ckpt and stsu_ckpt):
@@ -508,6 +531,16 @@ def _failure_cases(trained: dict, evals: dict, kinds: dict, settings: PaperSetti
 # label, the run it comes from and its window; each with the second seed too where it has one.
 EDGE_OUTCOME_METHODS = {"STSU(1)": ("stsu", 0, 0, "model"), "PostMerge(3)": ("stsu", 1, 1, "postmerge"),
                         "STETR(3)": ("stetr", 1, 1, "model"), "Ours(3)": ("ours", 1, 1, "model")}
+
+
+def _check_reportable(record: Path, evals: dict) -> None:
+    """The evaluations every table of the document needs (each method of the paper's table on seed 0 and
+    seed 0's past × future grid); a record without one cannot be reported yet."""
+    grid = [f"Ours(p{p},f{f})" for p in range(3) for f in range(3)]
+    missing = [k for k in (*METHODS, *grid) if k not in evals]
+    if missing:
+        raise InputError(f"{record / EVALUATIONS}: no evaluation of {', '.join(missing)} yet; --report-only writes "
+                         "the document from the evaluations recorded: run `lanegraph bench paper` to make them")
 
 
 def _edge_outcome_tallies() -> list[tuple[str, str, tuple]]:

@@ -133,7 +133,7 @@ def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
                 settled = any(all(r["bootstrap"]["high"] < r["margin"] for r in rows if r["index"] == i)
                               for i in range(len(comparisons)))
         out.append({"claim": claim, "holds": holds, "by_seed": by_seed, "settled": settled,
-                    "numbers": "; ".join(texts) if len(texts) == 1 else " | ".join(texts), "comparisons": rows})
+                    "numbers": " — ".join(texts), "comparisons": rows})  # no "|": a cell of a Markdown table
     return out
 
 

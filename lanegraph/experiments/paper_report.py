@@ -323,6 +323,16 @@ def _frames(key: str) -> str:
     return key[key.index("(") + 1:-1]
 
 
+def _pending_lines(pending: list[str]) -> list[str]:
+    """The paragraph of a document written from a record that lacks some runs (``bench paper --report-only``)."""
+    if not pending:
+        return []
+    return [f"**A partial record.** This document was written with `--report-only` from the record as it stood: "
+            f"{len(pending)} of the plan's runs are not trained yet ({', '.join(pending)}), so their rows, and every total "
+            "that would include them, are missing. The next `lanegraph bench paper` goes on from there and writes the "
+            "whole document.", ""]
+
+
 def method_table_lines(result: dict, command: str) -> list[str]:
     """The document's opening: where everything is, what was evaluated, and the methods beside the paper's numbers."""
     evals, s = result["evaluations"], result["settings"]
@@ -332,7 +342,7 @@ def method_table_lines(result: dict, command: str) -> list[str]:
              "stage found there, so the command goes on where it stopped, and "
              f"`lanegraph eval --checkpoint {result['out_dir']}/ours.json --data synthetic:test` evaluates a model again." + (
                  " **Smoke run: tiny models and a few steps — these numbers check the pipeline, not the methods.**"
-                 if s["smoke"] else ""), "",
+                 if s["smoke"] else ""), "", *_pending_lines(result.get("pending", [])),
              f"Trained from scratch with fixed seeds on `synthetic:train`; evaluated on `synthetic:{s['eval_split']}` "
              f"(first {1 if s['smoke'] else s['eval_limit']} sequences, "
              f"{evals['STSU(1)']['samples']} samples) with frames {s['spacing_s']} s apart, STSU's metrics (docs/design.md §6.3). "
@@ -433,11 +443,11 @@ def stability_lines(evals: dict) -> list[str]:
     lines = ["", "## Steadiness of the benchmark's models", "",
              f"How much each frame's decided graph disagrees with the next frame's in the world, over the area both "
              f"see (`lanegraph.metrics.stability`, docs/metrics.md), pooled over the {pairs:,} pairs of consecutive "
-             f"test frames ({names}). Chamfer: how far a lane matched in both frames moves; flicker: the share of the "
+             f"test frames; each cell {names}. Chamfer: how far a lane matched in both frames moves; flicker: the share of the "
              "lanes in that area that one frame of the pair has and the other does not; edge flips: the share of "
              "ordered pairs of matched lanes whose edge one frame has and the other does not. Lower is steadier. The record keeps these "
              "pooled only, so they have no sequence bootstrap.", "",
-             "| Method | Frames | M-F | Chamfer (m) | flicker | edge flips |", "|---|---|---|---|---|---|"]
+             f"| Method | Frames | M-F ({names}) | Chamfer (m) | flicker | edge flips |", "|---|---|---|---|---|---|"]
     shown = (lambda e: f"{100 * e['M-F']:.2f}", lambda e: f"{e['stability']['chamfer_m']:.2f}",
              lambda e: f"{100 * e['stability']['flicker']:.1f} %", lambda e: f"{100 * e['stability']['edge_flips']:.1f} %")
     for key in steady:
@@ -547,17 +557,20 @@ def training_lines(result: dict, plot: Path, machine: str) -> list[str]:
 
 
 def speed_lines(speed: dict, settings: dict, machine: str) -> list[str]:
-    """The section of each model's time per output."""
+    """The section of each model's time per output (with a column of machines when the records name several)."""
+    several = len({e.get("machine") for e in speed.values()}) > 1
     lines = ["", f"## Speed (ms per output, frames of 800×448, timed on {machine})", "",
              f"Medians of {1 if settings['smoke'] else settings['speed_repeats']} outputs after a warm-up "
              "(`lanegraph.experiments.speed.bench_model`). "
              "`recompute` runs the model on all T frames for every output (the paper's way); `streaming` caches each "
              "frame's work (Ours: one backbone pass and ground warp per new frame). STSU sees one frame and is timed "
              "at T = 1 only.", "",
-             "| model | way | T = 1 | T = 3 | T = 5 |", "|---|---|---|---|---|"]
+             "| model | way | T = 1 | T = 3 | T = 5 |" + (" machine |" if several else ""),
+             "|---|---|---|---|---|" + ("---|" if several else "")]
     for name, entry in speed.items():
         for way, row in entry["ms_per_output"].items():
-            lines.append(f"| {name} | {way} | " + " | ".join(str(row.get(k, "–")) for k in ("1", "3", "5")) + " |")
+            lines.append(f"| {name} | {way} | " + " | ".join(str(row.get(k, "–")) for k in ("1", "3", "5")) + " |"
+                         + (f" {entry.get('machine') or 'not recorded'} |" if several else ""))
     return lines
 
 
@@ -565,9 +578,11 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     """The generated part of docs/results.md from a run's result (``run_paper_benchmark``); ``plot``: the
     ablation's picture, beside which the other pictures lie."""
     evals, speed = result["evaluations"], result["speed"]
-    # The machine the timings were taken on, as each speed record names it (older records did not).
-    machine = ", ".join(sorted({v["machine"] for v in speed.values() if isinstance(v, dict) and v.get("machine")})) \
-        or "the machine that ran it"
+    # The machine the timings were taken on, as each speed record names it (older records did not); a record
+    # resumed on another VM has several, and the speed table then names each row's.
+    machines = sorted({v["machine"] for v in speed.values() if isinstance(v, dict) and v.get("machine")})
+    machine = machines[0] if len(machines) == 1 else (
+        "several machines: the speed table names each model's" if machines else "the machine that ran it")
     lines = method_table_lines(result, command) + second_seed_lines(evals) + claim_lines(evals) + behind_lines(evals)
     lines += road_kind_lines(result)
     lines += stability_lines(evals)
@@ -577,6 +592,6 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     lines += future_frame_lines(result.get("future_frames"), evals)
     lines += training_ablation_lines(evals, result["trained"])
     lines += shipped_check_lines(result.get("shipped_check"))
-    lines += training_lines(result, plot, machine)
+    lines += training_lines(result, plot, machine if len(machines) <= 1 else "more than one machine")
     lines += speed_lines(speed, result["settings"], machine)
     return "\n".join(lines) + "\n"

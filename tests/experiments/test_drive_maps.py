@@ -32,7 +32,7 @@ def test_a_rerun_with_a_cache_fuses_the_kept_graphs_without_predicting(tiny_resa
 
     monkeypatch.setattr(mapping, "drive_graphs", no_prediction)
     again = bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=20, progress=False, cache=tmp_path)
-    assert again["per_sequence"] == first["per_sequence"] and again["predict_s"] == pytest.approx(first["predict_s"], abs=1e-3)
+    assert again["per_sequence"] == first["per_sequence"] and again["predict_s"] == first["predict_s"]  # the cache's time
     other = bench_drive_maps(str(tiny_resample_checkpoint), "val", limit=1, every=20, progress=False, cache=tmp_path,
                              settings=FusionSettings(min_support=1))
     assert other["settings"]["min_support"] == 1  # other fusion settings on the same graphs

@@ -147,6 +147,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0 and "training" not in res.stderr and "evaluating" not in res.stderr
     assert doc.read_text() == text
+    check_report_only(tmp_path, record, text)
 
     # A record that lost STETR (a run stopped before it): STETR alone is trained, evaluated and timed; and
     # one whose STSU(1) predates the stability measures: STSU(1) alone is evaluated again.
@@ -203,6 +204,42 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and "Traceback" not in res.stderr
     assert "ours-ablation0: its weights are not kept in the record" in res.stderr.strip().splitlines()[-1]
+
+
+def check_report_only(tmp_path, record, text: str) -> None:
+    """``--report-only`` on a copy of a smoke record: the whole document again from a whole record, a partial one
+    naming the runs it lacks, and a one-line refusal when an evaluation the tables need is missing — nothing
+    trained, evaluated or timed, and nothing written to a run folder."""
+    partial = tmp_path / "partial"
+    shutil.copytree(record, partial / "record")
+    cmd = [sys.executable, "-m", "lanegraph", "bench", "paper", "--report-only", "--out", str(partial / "run"),
+           "--record", str(partial / "record"), "--markdown", str(partial / "results.md")]
+    whole = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    assert "A partial record" not in (partial / "results.md").read_text() and "pending" not in whole.stdout
+    trained = json.loads((partial / "record" / "training.json").read_text())
+    del trained["ours-without-speedups"]
+    (partial / "record" / "training.json").write_text(json.dumps(trained))
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "training" not in res.stderr and "evaluating" not in res.stderr and not (partial / "run").exists()
+    assert "pending: ['ours-without-speedups']" in res.stdout
+    written = (partial / "results.md").read_text()
+    assert "**A partial record.**" in written and "1 of the plan's runs are not trained yet (ours-without-speedups)" in written
+    main_table = "| Method | Frames | M-F | Detect | C-F | paper M-F |"
+    assert markdown_table(written, main_table) == markdown_table(text, main_table)
+    rows = [r[0] for r in markdown_table(written, "| training | Ours(1) M-F |")]
+    assert rows == ["base", "+ frame dropout", "+ masking", "+ offsets"]  # the speed check's row is not there yet
+    evals = json.loads((partial / "record" / "evaluations.json").read_text())
+    del evals["STETR(3)"]
+    (partial / "record" / "evaluations.json").write_text(json.dumps(evals))
+    before = (partial / "results.md").read_text()
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines()[-1].endswith("evaluations.json: no evaluation of STETR(3) yet; --report-only "
+                                                        "writes the document from the evaluations recorded: run "
+                                                        "`lanegraph bench paper` to make them")
+    assert (partial / "results.md").read_text() == before
 
 
 def results_json_checks(evals: dict) -> list[dict]:

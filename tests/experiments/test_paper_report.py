@@ -125,7 +125,20 @@ def test_the_steadiness_section_shows_each_seed_and_skips_records_without_it():
     evals["STSU(1) seed 1"] = evals["STSU(1)"] | {"stability": evals["STSU(1)"]["stability"] | {"flicker": 0.125}}
     lines = stability_lines(evals)
     assert "2,000 pairs" in "\n".join(lines) and "seed 0 / seed 1" in "\n".join(lines)
-    rows = markdown_table("\n".join(lines), "| Method | Frames | M-F | Chamfer (m) |")
+    rows = markdown_table("\n".join(lines), "| Method | Frames | M-F (seed 0 / seed 1) | Chamfer (m) |")
     mf = lambda key: f"{100 * evals[key]['M-F']:.2f}"
     assert rows == [["STSU", "1", f"{mf('STSU(1)')} / {mf('STSU(1) seed 1')}", "0.70 / 0.70", "25.0 % / 12.5 %", "2.0 % / 2.0 %"],
                     ["Ours", "3", f"{mf('Ours(3)')} / –", "0.71 / –", "20.0 % / –", "2.0 % / –"]]
+
+
+def test_timings_from_two_machines_name_each_row_s_machine():
+    from lanegraph.experiments.paper_report import speed_lines
+
+    settings = {"smoke": False, "speed_repeats": 15}
+    one = {"stsu": {"ms_per_output": {"recompute": {"1": 80.0}}, "machine": "CPU A"}}
+    lines = speed_lines(one, settings, "CPU A")
+    assert "timed on CPU A)" in lines[1] and markdown_table("\n".join(lines), "| model | way |") == [
+        ["stsu", "recompute", "80.0", "–", "–"]]
+    two = one | {"ours": {"ms_per_output": {"recompute": {"1": 90.0, "3": 100.0}}}}  # recorded before machines were
+    rows = markdown_table("\n".join(speed_lines(two, settings, "x")), "| model | way |")
+    assert rows == [["stsu", "recompute", "80.0", "–", "–", "CPU A"], ["ours", "recompute", "90.0", "100.0", "–", "not recorded"]]
