@@ -45,6 +45,17 @@ def bootstrap_input(e: dict, metric: str):
         per = {s: [m_f, 1.0] for s, m_f in sequence_m_f(e).items()}
         return per, lambda c: {"M-F": c[0] / c[1]}, "M-F"
     return e["per_sequence"], summarize_counters, metric
+def difference_interval(ea: dict, eb: dict, metric: str, margin: float = 0.0, resamples: int = 2000) -> dict | None:
+    """``metric`` of evaluation ``ea`` minus ``eb`` with its paired-bootstrap interval over the test sequences
+    (:func:`~lanegraph.metrics.bootstrap.paired_bootstrap`), or None where either lacks per-sequence counters."""
+    from lanegraph.metrics.bootstrap import paired_bootstrap
+
+    ia, ib = bootstrap_input(ea, metric), bootstrap_input(eb, metric)
+    if ia is None or ib is None:
+        return None
+    return paired_bootstrap(ia[0], ib[0], ia[2], margin, resamples, summarize=ia[1])
+
+
 # Each claim: the comparisons (a, b, metric, margin, strict) that must all hold: a − b > margin (strict) or ≥ margin.
 # The paper's five findings on STSU's metrics (its tables use them), then the connectivity findings on C-F
 # (edges), which does not pay for linked duplicates, the M-F ordering on the mean over sequences (pooled M-F
@@ -86,8 +97,6 @@ def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
     ``numbers`` (text, %, per seed) and ``comparisons`` — each a − b on one seed with its paired-bootstrap
     interval over the test sequences (:func:`~lanegraph.metrics.bootstrap.paired_bootstrap`; None where an
     evaluation lacks per-sequence counters)."""
-    from lanegraph.metrics.bootstrap import paired_bootstrap
-
     out = []
     for claim, comparisons in CLAIMS:
         keys = list(dict.fromkeys(k for a, b, *_ in comparisons for k in (a, b)))
@@ -116,9 +125,7 @@ def paper_checks(evals: dict, resamples: int = 2000) -> list[dict]:
                     d = va - vb
                     if holds is not None:
                         holds &= bool(d > margin if strict else d >= margin)
-                ia, ib = bootstrap_input(ea, metric), bootstrap_input(eb, metric)
-                boot = (paired_bootstrap(ia[0], ib[0], ia[2], margin, resamples, summarize=ia[1])
-                        if d is not None and ia is not None and ib is not None else None)
+                boot = difference_interval(ea, eb, metric, margin, resamples) if d is not None else None
                 rows.append({"a": use[a], "b": use[b], "seed": seed, "index": i, "metric": metric, "margin": margin,
                              "difference": d, "bootstrap": boot})
             by_seed[seed] = holds

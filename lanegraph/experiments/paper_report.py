@@ -12,7 +12,7 @@ import numpy as np
 from lanegraph.experiments.paper_claims import (
     EDGES,
     SEQ_MEAN,
-    bootstrap_input,
+    difference_interval,
     metric_value,
     paper_checks,
     road_breakdown,
@@ -259,8 +259,6 @@ def future_frame_lines(future: dict[str, dict] | None, evals: dict, resamples: i
     """The document's section on a second future frame at the test's spacing and inside the trained offsets, from
     ``future``: {"seed K": that seed's Ours(p0,f1) and Ours(p0,f2) at ``spacing_s``, or {"unavailable": why}}
     ([] before any is measured)."""
-    from lanegraph.metrics.bootstrap import paired_bootstrap
-
     if not future:
         return []
     head = ["", "## A second future frame, inside the offsets Ours trains with", ""]
@@ -285,8 +283,7 @@ def future_frame_lines(future: dict[str, dict] | None, evals: dict, resamples: i
                 continue
             cells = [f"{100 * f1['M-F']:.2f}", f"{100 * f2['M-F']:.2f}"]
             for metric in ("M-F", SEQ_MEAN):
-                (a, summarize, key), (b, _, _) = bootstrap_input(f2, metric), bootstrap_input(f1, metric)
-                boot = paired_bootstrap(a, b, key, 0.0, resamples, summarize=summarize)
+                boot = difference_interval(f2, f1, metric, 0.0, resamples)
                 cells.append(f"{100 * boot['difference']:+.2f} [{100 * boot['low']:+.2f}, {100 * boot['high']:+.2f}]")
             lines.append(f"| {seed} | {label} | " + " | ".join(cells) + " |")
     if missing:
@@ -482,10 +479,11 @@ def road_kind_lines(result: dict) -> list[str]:
 
 
 def training_ablation_lines(evals: dict, trained: dict) -> list[str]:
-    """The section of Ours' training ablation and the run without the speed-ups ([] before any is evaluated)."""
-    ablation = [f" [{label}]" for label in [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
-                if f"Ours(3) [{label}]" in evals]
-    if not ablation:
+    """The section of Ours' training ablation and the run without the speed-ups ([] before any is evaluated):
+    each row's scores and the change from the row above it (the one change the row adds) with
+    its paired-bootstrap interval over the test sequences."""
+    labels = [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
+    if not any(f"Ours(3) [{label}]" in evals for label in labels):
         return []
     steps = {t["steps"] for n, t in trained.items() if n.startswith("ours-ablation") or n == "ours-without-speedups"}
     lines = ["", "## Training Ours as the paper does: one change at a time", "",
@@ -496,13 +494,40 @@ def training_ablation_lines(evals: dict, trained: dict) -> list[str]:
              "so that the test's 2 s lies inside the range (`data.window_s: 3.0`). `+ offsets` is "
              "`configs/paper-ours.yaml` at the smaller budget; the row after it trains the same without the "
              "training speed-ups (attention dropout on, the stem trained: `paper_plan.SPEEDUPS_OFF`), "
-             "which is what they cost in accuracy. In %:", "",
+             "which is what they cost in accuracy. Each row adds one change to the row above it; the last three "
+             "columns are the change from that row, with its paired-bootstrap interval over the test "
+             "sequences (\"–\" where the row above is not evaluated yet). In %:", "",
              "| training | Ours(1) M-F | Ours(3) M-F | Ours(1) C-F (edges) | Ours(3) C-F (edges) | "
-             "Ours(3) M-F, mean over sequences |", "|---|---|---|---|---|---|"]
-    for sfx in ablation:
-        cells = [metric_value(evals[k + sfx], m) for k, m in (("Ours(1)", "M-F"), ("Ours(3)", "M-F"), ("Ours(1)", EDGES),
-                                                              ("Ours(3)", EDGES), ("Ours(3)", SEQ_MEAN))]
-        lines.append(f"| {sfx[2:-1]} | " + " | ".join(map(_percent, cells)) + " |")
+             "Ours(3) M-F, mean over sequences | change from the row above: Ours(1) M-F | Ours(3) M-F | "
+             "Ours(3) C-F (edges) |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def change(key: str, above: str, metric: str) -> str:
+        if above not in evals:
+            return "–"
+        boot = difference_interval(evals[key], evals[above], metric)
+        d = metric_value(evals[key], metric) - metric_value(evals[above], metric)
+        return f"{100 * d:+.2f}" + ("" if boot is None else f" [{100 * boot['low']:+.2f}, {100 * boot['high']:+.2f}]")
+
+    for k, label in enumerate(labels):
+        sfx = f" [{label}]"
+        if f"Ours(3){sfx}" not in evals:
+            continue
+        cells = [_percent(metric_value(evals[m + sfx], metric))
+                 for m, metric in (("Ours(1)", "M-F"), ("Ours(3)", "M-F"), ("Ours(1)", EDGES), ("Ours(3)", EDGES),
+                                   ("Ours(3)", SEQ_MEAN))]
+        above = f" [{labels[k - 1]}]" if k else None
+        cells += ([change(m + sfx, m + above, metric) for m, metric in (("Ours(1)", "M-F"), ("Ours(3)", "M-F"),
+                                                                       ("Ours(3)", EDGES))]
+                  if above else ["", "", ""])
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    seeds = [f"Ours(3){s}" for s in SEED_SUFFIXES if f"Ours(3){s}" in evals]
+    if len(seeds) > 1:
+        spread = {metric: abs(metric_value(evals[seeds[0]], metric) - metric_value(evals[seeds[1]], metric))
+                  for metric in ("M-F", EDGES)}
+        lines += ["", "Every row is one training, on one seed: the intervals resample the test sequences, not the "
+                  f"training. The main runs' two seeds of Ours(3) differ by {100 * spread['M-F']:.2f} points of M-F and "
+                  f"{100 * spread[EDGES]:.2f} of C-F (edges) on the full budget, so a change between rows smaller than "
+                  "that is not shown to come from the change itself."]
     return lines
 
 

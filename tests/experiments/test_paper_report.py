@@ -142,3 +142,34 @@ def test_timings_from_two_machines_name_each_row_s_machine():
     two = one | {"ours": {"ms_per_output": {"recompute": {"1": 90.0, "3": 100.0}}}}  # recorded before machines were
     rows = markdown_table("\n".join(speed_lines(two, settings, "x")), "| model | way |")
     assert rows == [["stsu", "recompute", "80.0", "–", "–", "CPU A"], ["ours", "recompute", "90.0", "100.0", "–", "not recorded"]]
+
+
+def test_each_ablation_row_shows_its_change_from_the_row_above_with_an_interval():
+    from lanegraph.experiments.paper_claims import difference_interval
+    from lanegraph.experiments.paper_plan import ABLATION_ROWS, WITHOUT_SPEEDUPS
+    from lanegraph.experiments.paper_report import training_ablation_lines
+
+    evals = fake_evaluations()
+    trained = {"ours-ablation0": {"steps": 3000}, "ours-ablation1": {"steps": 3000}}
+    assert training_ablation_lines(evals, trained) == []  # no ablation row evaluated yet
+    labels = [r[0] for r in ABLATION_ROWS] + [WITHOUT_SPEEDUPS]
+    # base, + frame dropout and + offsets evaluated; + masking (between them) not yet.
+    for label, (one, three) in zip((labels[0], labels[1], labels[3]),
+                                   (("Ours(p0,f0)", "Ours(p0,f0)"), ("Ours(p0,f1)", "Ours(p1,f1)"), ("Ours(p0,f0)", "Ours(p2,f2)"))):
+        evals[f"Ours(1) [{label}]"], evals[f"Ours(3) [{label}]"] = evals[one], evals[three]
+    text = "\n".join(training_ablation_lines(evals, trained))
+    assert "6000 samples" in text and "Every row is one training" not in text  # one seed of the main runs
+    rows = markdown_table(text, "| training |")
+    assert [r[0] for r in rows] == [labels[0], labels[1], labels[3]]
+    assert rows[0][-3:] == ["", "", ""]  # the base has no row above it
+    boot = difference_interval(evals["Ours(p1,f1)"], evals["Ours(p0,f0)"], "M-F")
+    d = evals["Ours(p1,f1)"]["M-F"] - evals["Ours(p0,f0)"]["M-F"]
+    assert d > 0 and rows[1][7] == f"{100 * d:+.2f} [{100 * boot['low']:+.2f}, {100 * boot['high']:+.2f}]"
+    one = evals["Ours(p0,f1)"]["M-F"] - evals["Ours(p0,f0)"]["M-F"]
+    assert rows[1][6].startswith(f"{100 * one:+.2f} [")
+    assert rows[1][8].startswith(f"{100 * (evals['Ours(p1,f1)']['edges']['C-F'] - evals['Ours(p0,f0)']['edges']['C-F']):+.2f} [")
+    assert rows[2][-3:] == ["–", "–", "–"]  # + offsets' row above (+ masking) is not evaluated: no comparison across two changes
+    evals["Ours(3) seed 1"] = evals["Ours(p0,f1)"]
+    text = "\n".join(training_ablation_lines(evals, trained))
+    spread = abs(evals["Ours(p1,f1)"]["M-F"] - evals["Ours(p0,f1)"]["M-F"])
+    assert f"differ by {100 * spread:.2f} points of M-F" in text
