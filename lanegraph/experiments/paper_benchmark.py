@@ -10,8 +10,9 @@ goes on where the last run stopped), an interrupted training resumes exactly fro
    every window) with seeds 0 and 1, STETR (three frames) with seed 0 — ``configs/paper-stsu.yaml``,
    ``configs/paper-ours.yaml`` and ``configs/paper-stetr.yaml``, 18,000 samples from 900 training scenes,
    validated on all 50 val sequences — and the four rows of Ours' training ablation on a smaller budget
-   (:data:`~lanegraph.experiments.paper_plan.ABLATION_ROWS`). The checkpoint with the best validation M-F goes into the record (weights
-   only, half precision; STSU's and Ours' of seed 0, see ``Run.weights_kept``; the others' wait in
+   (:data:`~lanegraph.experiments.paper_plan.ABLATION_ROWS`). The evaluated checkpoint (``Run.evaluated``:
+   a main run's best validation M-F, an ablation row's last step) goes into the record (weights only, half
+   precision; STSU's and Ours' of seed 0, see ``Run.weights_kept``; the others' wait in
    ``in-progress/NAME-weights`` until the stages below that need them are recorded) with the training
    log and time; a record or run folder trained with another config is refused, not mixed in;
 2. evaluate on ``synthetic:test`` (all 50 sequences) at 2 s spacing: STSU(1), PostMerge(3) on STSU's
@@ -90,8 +91,9 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     """Train (or resume, or read back) one run; returns its checkpoint in the record and training time.
 
     Training runs in ``out/NAME`` (checkpoints with optimizer state, resumed exactly after an interruption);
-    when it is done, the evaluated checkpoint (best validation M-F) goes into the record without its
-    optimizer state, in half precision, with the training log, and ``out/NAME`` is no longer needed.
+    when it is done, the evaluated checkpoint (``Run.evaluated``: the best validation M-F, or the last step)
+    goes into the record without its optimizer state, in half precision, with the training log, and
+    ``out/NAME`` is no longer needed.
     """
     from lanegraph.config import config_to_dict
     from lanegraph.models.checkpoint import export_model_checkpoint, validated_checkpoints
@@ -105,6 +107,10 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     run_dir, saved = out / name, record / IN_PROGRESS / name
     if name in trained:
         _same_config(trained[name], wanted, trained_path, name, "move the record aside or give --record an empty folder")
+        step = trained[name].get("evaluated_step")
+        if run.evaluated == "last" and step is not None and step != trained[name]["steps"]:
+            raise InputError(f"{trained_path}: {name} was evaluated at step {step}, but its evaluations are of its last "
+                             f"step ({trained[name]['steps']}): move the record aside or give --record an empty folder")
         if "distinct_scenes" not in trained[name]:  # recorded before the count was: read off the same order
             trained[name] |= _schedule(cfg)
             _write_stage(record, TRAINING, trained)
@@ -113,6 +119,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     if done.exists():  # trained by an earlier invocation that stopped before recording it
         result = json.loads(done.read_text())
         _same_config(result, wanted, done, name, f"delete {run_dir} or give another --out")
+        result["checkpoint"] = str(_evaluated_checkpoint(run, run_dir))
     else:
         if restore_progress(saved, run_dir):
             print(f"bench paper: {name}: resuming from the record's training in progress ({saved})", file=sys.stderr)
@@ -130,7 +137,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
             atomic_write_text(timing, json.dumps({"train_s": wall, "cpu_s": cpu, "step": trainer.step}) + "\n")
             if trainer.step < cfg.optim.steps:
                 keep_progress(run_dir, saved)
-        result = {"checkpoint": str(run_dir / ("best.json" if (run_dir / "best.json").exists() else "last.json")),
+        result = {"checkpoint": str(_evaluated_checkpoint(run, run_dir)),
                   "train_s": round(wall, 1), "cpu_s": round(cpu, 1), "steps": cfg.optim.steps, "config": wanted}
         atomic_write_text(done, json.dumps(result) + "\n")
     record.mkdir(parents=True, exist_ok=True)
@@ -153,6 +160,13 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
     _write_stage(record, TRAINING, trained)
     _drop_in_progress(saved)
     return _recorded(trained[name], record, stage)
+
+
+def _evaluated_checkpoint(run: Run, run_dir: Path) -> Path:
+    """The checkpoint of a finished run that its evaluations use (``Run.evaluated``): the best validation's, or
+    the last step's (also where a run never validated)."""
+    best = run_dir / "best.json"
+    return best if run.evaluated == "best" and best.exists() else run_dir / "last.json"
 
 
 def _schedule(cfg) -> dict:

@@ -38,6 +38,11 @@ class Run:
     # and Ours, seed 0) only. The other rows keep their log and evaluations: every committed weight file
     # stays in every clone (the record aims at a pack under 300 MiB), and they are measured once, not reused.
     weights_kept: bool = False
+    # Which checkpoint is evaluated: "best" (the trainer's rule, the best validation M-F: the main runs) or
+    # "last" (the end of the schedule: the ablation rows and the speed check, one training each on a budget
+    # that does not reach a plateau, where picking the peak of 3 validations on 300 frames would compare
+    # trainings of different lengths chosen by noise, not the one change a row adds).
+    evaluated: str = "best"
 
 
 # The ablation's training budget (6,000 samples) and its rows: Ours' three training changes added one at a
@@ -62,10 +67,10 @@ RUNS = (Run("stsu-seed1", "stsu", ("seed=1",), STSU_EVALS, suffix=" seed 1"),
         Run("ours", "ours", (), {"Ours(grid)": (2, 2, "grid")}, timed=True, weights_kept=True),
         Run("stetr", "stetr", (), {"STETR(3)": (1, 1, "model")}, timed=True),
         *(Run(f"ours-ablation{k}", "ours", ABLATION_SCHEDULE + flags, {"Ours(grid)": (1, 1, "corners")},
-              suffix=f" [{label}]", group="ablation") for k, (label, flags) in enumerate(ABLATION_ROWS)),
+              suffix=f" [{label}]", group="ablation", evaluated="last") for k, (label, flags) in enumerate(ABLATION_ROWS)),
         # What the training speed-ups cost in accuracy: the last ablation row without them.
         Run("ours-without-speedups", "ours", ABLATION_SCHEDULE + SPEEDUPS_OFF, {"Ours(grid)": (1, 1, "corners")},
-            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check"))
+            suffix=f" [{WITHOUT_SPEEDUPS}]", group="speed check", evaluated="last"))
 
 SEED_SUFFIXES = ("", " seed 1")  # the main rows' two training seeds, as evaluation labels carry them
 # The kinds of road the document breaks each method's numbers down by: (label, which sequences, from road_kinds).

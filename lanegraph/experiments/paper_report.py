@@ -538,8 +538,9 @@ def training_lines(result: dict, plot: Path, machine: str) -> list[str]:
     lines = ["", "## Frames: one checkpoint of Ours, past × future", "", f"![ablation]({Path('img') / plot.name})", "",
              f"## Training (timed on {machine})", "", f"![training]({Path('img') / TRAINING_PICTURE})", "",
              "Validation: every `val_every` steps on `synthetic:val` (its configs say which sequences and frames); "
-             "the checkpoint evaluated above is each run's best by validation M-F (the trainer's rule, the same for "
-             "every model). A run has reached its plateau when its last two validations are within "
+             "the checkpoint evaluated above is each main run's best by validation M-F (the trainer's rule, the same "
+             "for every model), and each ablation row's last step (`Run.evaluated`: one training each, on a budget "
+             "short of a plateau, so that the rows compare trainings of one length). A run has reached its plateau when its last two validations are within "
              f"{100 * PLATEAU_M_F:g} point of M-F. The validation's few frames per sequence make two scores of the "
              "same weights differ by about that much, so for the main runs the checkpoints of the last two "
              "validations (`validated-STEP`; in run folders from before them, the best and the last where the best "

@@ -362,3 +362,36 @@ def test_a_recorded_run_is_checked_against_the_whole_config_with_later_keys_at_t
         _same_config({"steps": 10, "config": older}, wanted, tmp_path / "training.json", "ours", "remedy")
     with pytest.raises(InputError, match="recorded without its config"):
         _same_config({"steps": 10}, wanted, tmp_path / "training.json", "ours", "remedy")
+
+
+def test_the_ablation_rows_are_evaluated_at_their_last_step_and_the_main_runs_at_their_best(tmp_path):
+    """Run.evaluated picks the checkpoint; a record evaluated by the other rule is refused, not mixed in."""
+    from pathlib import Path
+
+    import pytest
+
+    from lanegraph.config import config_to_dict
+    from lanegraph.errors import InputError
+    from lanegraph.experiments.paper_benchmark import _evaluated_checkpoint, _train
+    from lanegraph.experiments.paper_plan import RUNS, PaperSettings, paper_configs, run_config
+
+    assert {r.name for r in RUNS if r.evaluated == "last"} == {r.name for r in RUNS if r.group != "main"}
+    main, ablation = RUNS[0], next(r for r in RUNS if r.group == "ablation")
+    (tmp_path / "last.json").write_text("{}")
+    assert _evaluated_checkpoint(main, tmp_path) == _evaluated_checkpoint(ablation, tmp_path) == tmp_path / "last.json"
+    (tmp_path / "best.json").write_text("{}")
+    assert _evaluated_checkpoint(main, tmp_path) == tmp_path / "best.json"
+    assert _evaluated_checkpoint(ablation, tmp_path) == tmp_path / "last.json"
+
+    configs = paper_configs(Path(__file__).resolve().parents[2] / "configs")
+    cfg = run_config(ablation, configs, smoke=True)
+    record = tmp_path / "record"
+    record.mkdir()
+    entry = {"checkpoint": None, "train_s": 9.0, "steps": cfg.optim.steps, "config": config_to_dict(cfg), "samples": 4,
+             "distinct_scenes": 2, "evaluated_step": cfg.optim.steps}
+    (record / "training.json").write_text(json.dumps({ablation.name: entry}))
+    assert _train(ablation, configs, tmp_path / "run", record, PaperSettings(smoke=True), progress=False)["evaluated_step"] == 2
+    (record / "training.json").write_text(json.dumps({ablation.name: entry | {"evaluated_step": 1}}))
+    with pytest.raises(InputError, match=rf"training.json: {ablation.name} was evaluated at step 1, but its evaluations "
+                                         r"are of its last step \(2\)"):
+        _train(ablation, configs, tmp_path / "run", record, PaperSettings(smoke=True), progress=False)
