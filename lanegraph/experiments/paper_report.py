@@ -117,8 +117,9 @@ def _training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
 
 def validation_summary(log: Path, entry: dict) -> dict:
     """A run's validation (from its log.jsonl) at its last step and the step of the checkpoint that is
-    evaluated (the best by validation M-F, the trainer's rule for every model), from its record entry
-    (``_recorded``; older entries: from the checkpoint's metadata)."""
+    evaluated (``Run.evaluated``: the best by validation M-F, or the last step), from its record entry
+    (``_recorded``; older entries: from the checkpoint's metadata), with that step's validation (from the
+    log where the checkpoint does not carry it: a last step's checkpoint)."""
     val = _training_log(log)[1]
     if "evaluated_step" in entry:
         meta = {"step": entry["evaluated_step"], "val": entry["evaluated_val"]}
@@ -127,7 +128,8 @@ def validation_summary(log: Path, entry: dict) -> dict:
     last = {"step": list(val)[-1], **list(val.values())[-1]} if val else None
     values = [v["M-F"] for v in val.values()]
     change = values[-1] - values[-2] if len(values) >= 2 else None  # the plateau test: within 1 point
-    return {"last": last, "last_change": change, "evaluated_step": meta.get("step"), "evaluated_val": meta.get("val")}
+    return {"last": last, "last_change": change, "evaluated_step": meta.get("step"),
+            "evaluated_val": meta.get("val") or val.get(meta.get("step"))}
 
 
 def training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dict | None = None) -> None:

@@ -173,3 +173,20 @@ def test_each_ablation_row_shows_its_change_from_the_row_above_with_an_interval(
     text = "\n".join(training_ablation_lines(evals, trained))
     spread = abs(evals["Ours(p1,f1)"]["M-F"] - evals["Ours(p0,f1)"]["M-F"])
     assert f"differ by {100 * spread:.2f} points of M-F" in text
+
+
+def test_a_last_step_checkpoint_without_its_validation_takes_it_from_the_log(tmp_path):
+    import json
+
+    from lanegraph.experiments.paper_report import validation_summary
+
+    log = tmp_path / "log.jsonl"
+    rows = [{"step": 10, "loss": 3.0}, {"step": 10, "val": {"M-F": 0.4, "Detect": 0.5, "C-F": 0.3}},
+            {"step": 20, "val": {"M-F": 0.45, "Detect": 0.55, "C-F": 0.35}}]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    summary = validation_summary(log, {"evaluated_step": 20, "evaluated_val": None})
+    assert summary["evaluated_val"] == rows[2]["val"] and summary["last"]["step"] == 20
+    assert abs(summary["last_change"] - 0.05) < 1e-12
+    kept = {"M-F": 0.9, "Detect": 0.9, "C-F": 0.9}  # what the checkpoint recorded wins over the log
+    assert validation_summary(log, {"evaluated_step": 10, "evaluated_val": kept})["evaluated_val"] == kept
+    assert validation_summary(log, {"evaluated_step": 30, "evaluated_val": None})["evaluated_val"] is None
