@@ -65,6 +65,7 @@ from lanegraph.experiments.paper_report import (
     ablation_plot,
     hand_written_part,
     results_markdown,
+    training_log,
     training_plot,
     validation_summary,
 )
@@ -114,6 +115,11 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
         if "distinct_scenes" not in trained[name]:  # recorded before the count was: read off the same order
             trained[name] |= _schedule(cfg)
             _write_stage(record, TRAINING, trained)
+        if step is not None and trained[name].get("evaluated_val") is None:  # recorded before it was read off the log
+            val = training_log(record / f"{name}-log.jsonl")[1].get(step)
+            if val is not None:
+                trained[name]["evaluated_val"] = val
+                _write_stage(record, TRAINING, trained)
         return _recorded(trained[name], record, stage_folder(record, name))
     done = run_dir / "done.json"
     if done.exists():  # trained by an earlier invocation that stopped before recording it
@@ -153,10 +159,12 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
             export_model_checkpoint(v, stage / v.name, dtype="float16")
     meta = json.loads(evaluated.read_text(encoding="utf-8")).get("metadata", {})
     atomic_write_text(record / f"{name}-log.jsonl", (run_dir / "log.jsonl").read_text(encoding="utf-8"))
+    # A last step's checkpoint carries no validation; the log has the one run at that step.
+    validated = meta.get("val") or training_log(run_dir / "log.jsonl")[1].get(meta.get("step"))
     # The run's entry is written last: a record holds a run only once its files are all there.
     trained[name] = {"checkpoint": f"{name}.json" if run.weights_kept else None, "train_s": result["train_s"],
                      "cpu_s": result.get("cpu_s"), "steps": result["steps"], "evaluated_step": meta.get("step"),
-                     "evaluated_val": meta.get("val"), "config": wanted} | _schedule(cfg)
+                     "evaluated_val": validated, "config": wanted} | _schedule(cfg)
     _write_stage(record, TRAINING, trained)
     _drop_in_progress(saved)
     return _recorded(trained[name], record, stage)

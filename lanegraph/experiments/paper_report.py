@@ -101,7 +101,7 @@ def ablation_plot(evals: dict, path: str | Path) -> None:
     plt.close(fig)
 
 
-def _training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
+def training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
     """A run's log.jsonl → ({step: training loss}, {step: validation metrics}); a step logged twice (a chunk
     redone after an interruption) keeps its last entry."""
     loss, val = {}, {}
@@ -120,7 +120,7 @@ def validation_summary(log: Path, entry: dict) -> dict:
     evaluated (``Run.evaluated``: the best by validation M-F, or the last step), from its record entry
     (``_recorded``; older entries: from the checkpoint's metadata), with that step's validation (from the
     log where the checkpoint does not carry it: a last step's checkpoint)."""
-    val = _training_log(log)[1]
+    val = training_log(log)[1]
     if "evaluated_step" in entry:
         meta = {"step": entry["evaluated_step"], "val": entry["evaluated_val"]}
     else:
@@ -143,7 +143,7 @@ def training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dic
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2), dpi=110)
     for k, name in enumerate(names):
-        loss, val = _training_log(record / f"{name}-log.jsonl")
+        loss, val = training_log(record / f"{name}-log.jsonl")
         color = f"C{k}"
         if loss:
             steps, values = np.array(list(loss)), np.array(list(loss.values()))

@@ -66,6 +66,7 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     for name, t in recorded.items():
         assert t["samples"] == t["steps"] * t["config"]["optim"]["batch_size"] and 1 <= t["distinct_scenes"] <= 2, name
         assert rows[name][2:4] == [str(t["samples"]), str(t["distinct_scenes"])], name
+        assert t["evaluated_val"]["M-F"] >= 0, name  # also where a last step's checkpoint carries no validation
     sec = out["seconds"]
     assert sec["total"] >= sec["train"] > 0
     whole = re.search(r"The whole run: ([\d.]+) h — training ([\d.]+) min .*CPU time ([\d.]+) h .*evaluation ([\d.]+) min "
@@ -390,7 +391,11 @@ def test_the_ablation_rows_are_evaluated_at_their_last_step_and_the_main_runs_at
     entry = {"checkpoint": None, "train_s": 9.0, "steps": cfg.optim.steps, "config": config_to_dict(cfg), "samples": 4,
              "distinct_scenes": 2, "evaluated_step": cfg.optim.steps}
     (record / "training.json").write_text(json.dumps({ablation.name: entry}))
+    val = {"M-F": 0.5, "Detect": 0.6, "C-F": 0.4}  # recorded without its validation: it is read off the record's log
+    (record / f"{ablation.name}-log.jsonl").write_text(json.dumps({"step": 1, "val": {}}) + "\n" +
+                                                       json.dumps({"step": 2, "val": val}) + "\n")
     assert _train(ablation, configs, tmp_path / "run", record, PaperSettings(smoke=True), progress=False)["evaluated_step"] == 2
+    assert json.loads((record / "training.json").read_text())[ablation.name] == entry | {"evaluated_val": val}
     (record / "training.json").write_text(json.dumps({ablation.name: entry | {"evaluated_step": 1}}))
     with pytest.raises(InputError, match=rf"training.json: {ablation.name} was evaluated at step 1, but its evaluations "
                                          r"are of its last step \(2\)"):
