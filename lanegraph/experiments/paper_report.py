@@ -584,9 +584,19 @@ def training_lines(result: dict, plot: Path, machine: str) -> list[str]:
     return lines
 
 
-def speed_lines(speed: dict, settings: dict, machine: str) -> list[str]:
-    """The section of each model's time per output (with a column of machines when the records name several)."""
+def speed_machines(speed: dict) -> tuple[str, bool]:
+    """The machine the timings were taken on, as each speed record names it (older records did not), and whether
+    the rows differ in it (a record resumed on another VM): then the speed table names each row's."""
     several = len({e.get("machine") for e in speed.values()}) > 1
+    named = sorted({e["machine"] for e in speed.values() if e.get("machine")})
+    if several:
+        return "several machines: the speed table names each model's", True
+    return (named[0] if named else "the machine that ran it"), False
+
+
+def speed_lines(speed: dict, settings: dict) -> list[str]:
+    """The section of each model's time per output (with a column of machines when the records name several)."""
+    machine, several = speed_machines(speed)
     lines = ["", f"## Speed (ms per output, frames of 800×448, timed on {machine})", "",
              f"Medians of {1 if settings['smoke'] else settings['speed_repeats']} outputs after a warm-up "
              "(`lanegraph.experiments.speed.bench_model`). "
@@ -606,11 +616,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     """The generated part of docs/results.md from a run's result (``run_paper_benchmark``); ``plot``: the
     ablation's picture, beside which the other pictures lie."""
     evals, speed = result["evaluations"], result["speed"]
-    # The machine the timings were taken on, as each speed record names it (older records did not); a record
-    # resumed on another VM has several, and the speed table then names each row's.
-    machines = sorted({v["machine"] for v in speed.values() if isinstance(v, dict) and v.get("machine")})
-    machine = machines[0] if len(machines) == 1 else (
-        "several machines: the speed table names each model's" if machines else "the machine that ran it")
+    machine, several = speed_machines(speed)
     lines = method_table_lines(result, command) + second_seed_lines(evals) + claim_lines(evals) + behind_lines(evals)
     lines += road_kind_lines(result)
     lines += stability_lines(evals)
@@ -620,6 +626,6 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     lines += future_frame_lines(result.get("future_frames"), evals)
     lines += training_ablation_lines(evals, result["trained"])
     lines += shipped_check_lines(result.get("shipped_check"))
-    lines += training_lines(result, plot, machine if len(machines) <= 1 else "more than one machine")
-    lines += speed_lines(speed, result["settings"], machine)
+    lines += training_lines(result, plot, "more than one machine" if several else machine)
+    lines += speed_lines(speed, result["settings"])
     return "\n".join(lines) + "\n"

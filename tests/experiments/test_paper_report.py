@@ -136,12 +136,15 @@ def test_timings_from_two_machines_name_each_row_s_machine():
 
     settings = {"smoke": False, "speed_repeats": 15}
     one = {"stsu": {"ms_per_output": {"recompute": {"1": 80.0}}, "machine": "CPU A"}}
-    lines = speed_lines(one, settings, "CPU A")
+    lines = speed_lines(one, settings)
     assert "timed on CPU A)" in lines[1] and markdown_table("\n".join(lines), "| model | way |") == [
         ["stsu", "recompute", "80.0", "–", "–"]]
     two = one | {"ours": {"ms_per_output": {"recompute": {"1": 90.0, "3": 100.0}}}}  # recorded before machines were
-    rows = markdown_table("\n".join(speed_lines(two, settings, "x")), "| model | way |")
+    lines = speed_lines(two, settings)
+    assert "timed on several machines: the speed table names each model's)" in lines[1]
+    rows = markdown_table("\n".join(lines), "| model | way |")
     assert rows == [["stsu", "recompute", "80.0", "–", "–", "CPU A"], ["ours", "recompute", "90.0", "100.0", "–", "not recorded"]]
+    assert speed_lines({}, settings)[1].endswith("timed on the machine that ran it)")
 
 
 def test_each_ablation_row_shows_its_change_from_the_row_above_with_an_interval():
