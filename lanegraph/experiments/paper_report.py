@@ -326,10 +326,11 @@ def _pending_lines(pending: list[str]) -> list[str]:
     """The paragraph of a document written from a record that lacks some runs (``bench paper --report-only``)."""
     if not pending:
         return []
+    one = len(pending) == 1
     return [f"**A partial record.** This document was written with `--report-only` from the record as it stood: "
-            f"{len(pending)} of the plan's runs are not trained yet ({', '.join(pending)}), so their rows, and every total "
-            "that would include them, are missing. The next `lanegraph bench paper` goes on from there and writes the "
-            "whole document.", ""]
+            f"{len(pending)} of the plan's runs {'is' if one else 'are'} not trained yet ({', '.join(pending)}), so "
+            f"{'its' if one else 'their'} rows, and every total that would include {'it' if one else 'them'}, are "
+            "missing. The next `lanegraph bench paper` goes on from there and writes the whole document.", ""]
 
 
 def method_table_lines(result: dict, command: str) -> list[str]:

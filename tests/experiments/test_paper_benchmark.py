@@ -226,7 +226,7 @@ def check_report_only(tmp_path, record, text: str) -> None:
     assert "training" not in res.stderr and "evaluating" not in res.stderr and not (partial / "run").exists()
     assert "pending: ['ours-without-speedups']" in res.stdout
     written = (partial / "results.md").read_text()
-    assert "**A partial record.**" in written and "1 of the plan's runs are not trained yet (ours-without-speedups)" in written
+    assert "**A partial record.**" in written and "1 of the plan's runs is not trained yet (ours-without-speedups), so its rows" in written
     main_table = "| Method | Frames | M-F | Detect | C-F | paper M-F |"
     assert markdown_table(written, main_table) == markdown_table(text, main_table)
     rows = [r[0] for r in markdown_table(written, "| training | Ours(1) M-F |")]
