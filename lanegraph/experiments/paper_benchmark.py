@@ -63,9 +63,9 @@ from lanegraph.experiments.paper_report import (
     FAILURE_PICTURE,
     TRAINING_PICTURE,
     ablation_plot,
+    evaluated_validation,
     hand_written_part,
     results_markdown,
-    training_log,
     training_plot,
     validation_summary,
 )
@@ -115,8 +115,9 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
         if "distinct_scenes" not in trained[name]:  # recorded before the count was: read off the same order
             trained[name] |= _schedule(cfg)
             _write_stage(record, TRAINING, trained)
-        if step is not None and trained[name].get("evaluated_val") is None:  # recorded before it was read off the log
-            val = training_log(record / f"{name}-log.jsonl")[1].get(step)
+        carried = trained[name].get("evaluated_val")  # None where recorded before it was read off the log
+        if step is not None and carried is None:
+            val = evaluated_validation(carried, step, record / f"{name}-log.jsonl")
             if val is not None:
                 trained[name]["evaluated_val"] = val
                 _write_stage(record, TRAINING, trained)
@@ -159,8 +160,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
             export_model_checkpoint(v, stage / v.name, dtype="float16")
     meta = json.loads(evaluated.read_text(encoding="utf-8")).get("metadata", {})
     atomic_write_text(record / f"{name}-log.jsonl", (run_dir / "log.jsonl").read_text(encoding="utf-8"))
-    # A last step's checkpoint carries no validation; the log has the one run at that step.
-    validated = meta.get("val") or training_log(run_dir / "log.jsonl")[1].get(meta.get("step"))
+    validated = evaluated_validation(meta.get("val"), meta.get("step"), run_dir / "log.jsonl")
     # The run's entry is written last: a record holds a run only once its files are all there.
     trained[name] = {"checkpoint": f"{name}.json" if run.weights_kept else None, "train_s": result["train_s"],
                      "cpu_s": result.get("cpu_s"), "steps": result["steps"], "evaluated_step": meta.get("step"),
