@@ -496,7 +496,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
     kinds = road_kinds(settings.eval_split, limit)
     val_kinds = road_kinds("val", 1 if settings.smoke else 50)  # the validation the main configs use
     ablation_plot(evals, plot)
-    training_plot(record, tuple(trained), Path(plot).with_name(TRAINING_PICTURE), plateau)
+    training_plot(record, tuple(trained), Path(plot).with_name(TRAINING_PICTURE), plateau,
+                  smaller_budget=tuple(r.name for r in RUNS if r.group != "main"))
     failures = _failure_cases(trained, evals, kinds, settings, limit, frames.rendered_test, record / FAILURE_CASES,
                               Path(plot).with_name(FAILURE_PICTURE), draw=not report_only)
     edges = {k: edges[k] for k, _, _ in _edge_outcome_tallies() if k in edges}

@@ -139,16 +139,18 @@ def validation_summary(log: Path, entry: dict) -> dict:
             "evaluated_val": evaluated_validation(meta.get("val"), meta.get("step"), log)}
 
 
-def training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dict | None = None) -> None:
+def training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dict | None = None,
+                  smaller_budget: tuple[str, ...] = ()) -> None:
     """Each run's training loss (running mean of 20 logged steps) and its validation M-F, from the training
-    logs in the record (``NAME-log.jsonl``); where the plateau check scored a run's last two validations on
-    every val frame, those two as stars joined by a dashed line."""
+    logs in the record (``NAME-log.jsonl``); the runs of ``smaller_budget`` (the ablation's) dotted; where the
+    plateau check scored a run's last two validations on every val frame, those two as stars joined by a
+    dashed line."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.2), dpi=110)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.2), dpi=110)
     for k, name in enumerate(names):
         loss, val = training_log(record / f"{name}-log.jsonl")
         color = f"C{k}"
@@ -158,7 +160,7 @@ def training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dic
             left.plot(steps[w - 1:], np.convolve(values, np.ones(w) / w, mode="valid"), color=color, label=name)
         if val:
             steps = list(val)
-            right.plot(steps, [100 * v["M-F"] for v in val.values()], "o-" if "ablation" not in name else "^:",
+            right.plot(steps, [100 * v["M-F"] for v in val.values()], "^:" if name in smaller_budget else "o-",
                        color=color, label=name)
         check = (plateau or {}).get(name, {})
         if "last" in check:
@@ -173,8 +175,10 @@ def training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dic
     right.set_title("validation on synthetic:val", fontsize=9)
     for ax in (left, right):
         ax.grid(alpha=0.3)
-        if ax.has_data():
-            ax.legend(fontsize=7)
+    if left.has_data():
+        left.legend(fontsize=7)
+    if right.has_data():  # beside the axes: the validations end where a legend inside them would sit
+        right.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
