@@ -38,6 +38,7 @@ for all evaluations.
 
 from __future__ import annotations
 
+import filecmp
 import json
 import shutil
 import sys
@@ -359,6 +360,20 @@ def _shipped_check(checkpoint: str, record: Path, val_sequences, settings: Paper
     return out
 
 
+def _shipped_now(trained: dict) -> bool:
+    """Whether the checkpoint lanegraph ships now is this run's Ours (:data:`SHIPPED_RIVAL`; ``trained``'s entries
+    as ``_recorded`` gives them, with the path to evaluate): the same weights file, byte for byte. The shipped
+    check compares with the checkpoint shipped when it ran; once this run's Ours has replaced it, the check's
+    "shipped" row is the one it replaced."""
+    from lanegraph.shipped import shipped_checkpoint
+
+    evaluated = (trained.get(SHIPPED_RIVAL) or {}).get("checkpoint")
+    if not evaluated:
+        return False
+    ours, shipped = Path(evaluated).with_suffix(".safetensors"), shipped_checkpoint().with_suffix(".safetensors")
+    return ours.exists() and shipped.exists() and filecmp.cmp(ours, shipped, shallow=False)
+
+
 class _RenderedSplits:
     """The test and val frames of one invocation: each split rendered on its first need (test: the evaluations
     and later stages; val: the plateau and shipped checks) and kept in memory for every stage after it."""
@@ -489,7 +504,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
             trained[run.name]["checkpoint"] = None
     every_eval = evals  # with the grids' own entries, whose times stage_seconds counts
     evals = {k: v for k, v in evals.items() if not k.startswith("Ours(grid)")}
-    for suffix in {r.suffix for r in RUNS if r.model == "ours" and r.name in trained}:
+    for suffix in dict.fromkeys(r.suffix for r in RUNS if r.model == "ours" and r.name in trained):  # the plan's order
         evals["Ours(1)" + suffix], evals["Ours(3)" + suffix] = evals["Ours(p0,f0)" + suffix], evals["Ours(p1,f1)" + suffix]
     if report_only:
         _check_reportable(record, evals)
@@ -508,6 +523,7 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "runs": {r.name: {"model": r.model, "overrides": list(r.overrides), "suffix": r.suffix, "group": r.group}
                        for r in RUNS},
               "wall_s_this_run": round(time.time() - t_start, 1), "seconds": seconds, "shipped_check": shipped,
+              "shipped_now": _shipped_now(trained),
               "plateau_check": plateau, "road_kinds": kinds, "val_road_kinds": val_kinds, "failure_cases": failures, "edge_outcomes": edges,
               "postmerge_extensions": extensions,
               "future_frames": {FUTURE_FRAMES[name][0]: f for name, f in future.items() if f is not None},

@@ -304,8 +304,10 @@ def future_frame_lines(future: dict[str, dict] | None, evals: dict, resamples: i
     return lines
 
 
-def shipped_check_lines(check: dict | None) -> list[str]:
-    """The document's section on the shipped checkpoint against the benchmark's Ours ([] before it is measured)."""
+def shipped_check_lines(check: dict | None, shipped_now: bool = False) -> list[str]:
+    """The document's section on the shipped checkpoint against the benchmark's Ours ([] before it is measured);
+    ``shipped_now``: the checkpoint shipped today is this run's Ours (so the check's other row is the one it
+    replaced)."""
     if not check:
         return []
     lines = ["", "## The shipped checkpoint", "",
@@ -314,13 +316,19 @@ def shipped_check_lines(check: dict | None) -> list[str]:
              "and with three (frames 2 s apart). In %:", "",
              "| checkpoint | Ours(1) M-F | Ours(3) M-F | Ours(3) Detect | Ours(3) C-F | Ours(3) C-F (edges) | "
              "Ours(3) M-F, mean over sequences |", "|---|---|---|---|---|---|---|"]
-    for who, label in (("benchmark", "this run's Ours"), ("shipped", "shipped")):
+    for who, label in (("benchmark", "this run's Ours"), ("shipped", "shipped when checked")):
         e = check[who]
         cells = [e["Ours(1)"]["M-F"], e["Ours(3)"]["M-F"], e["Ours(3)"]["Detect"], e["Ours(3)"]["C-F"],
                  metric_value(e["Ours(3)"], EDGES), metric_value(e["Ours(3)"], SEQ_MEAN)]
         lines.append(f"| {label} | " + " | ".join("–" if x is None else f"{100 * x:.2f}" for x in cells) + " |")
-    lines += ["", "This run's Ours " + ("beats the shipped checkpoint with both windows." if check["beats"] else
-                                        "does **not** beat the shipped checkpoint with both windows: it is not shipped.")]
+    if not check["beats"]:
+        verdict = "does **not** beat the shipped checkpoint with both windows: it is not shipped."
+    elif shipped_now:
+        verdict = ("beats, with both windows, the checkpoint shipped when the check ran, and is the shipped "
+                   "checkpoint now: `lanegraph/shipped/synthetic.safetensors` holds the same weights as the record's Ours.")
+    else:
+        verdict = "beats the shipped checkpoint with both windows."
+    lines += ["", "This run's Ours " + verdict]
     return lines
 
 
@@ -637,7 +645,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     lines += postmerge_extension_lines(result.get("postmerge_extensions"))
     lines += future_frame_lines(result.get("future_frames"), evals)
     lines += training_ablation_lines(evals, result["trained"])
-    lines += shipped_check_lines(result.get("shipped_check"))
+    lines += shipped_check_lines(result.get("shipped_check"), result.get("shipped_now", False))
     lines += training_lines(result, plot, "more than one machine" if several else machine)
     lines += speed_lines(speed, result["settings"])
     return "\n".join(lines) + "\n"

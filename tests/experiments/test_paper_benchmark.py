@@ -50,9 +50,10 @@ def test_smoke_run_trains_evaluates_and_writes_the_results_document(tmp_path):
     assert check["shipped"]["Ours(1)"]["samples"] == check["benchmark"]["Ours(3)"]["samples"] > 0
     assert check["shipped"]["Ours(1)"] != check["shipped"]["Ours(3)"]
     shipped_rows = markdown_table(text, "| checkpoint | Ours(1) M-F |")
-    assert [r[0] for r in shipped_rows] == ["this run's Ours", "shipped"]
+    assert [r[0] for r in shipped_rows] == ["this run's Ours", "shipped when checked"]
     assert shipped_rows[1][1:3] == [f"{100 * check['shipped'][k]['M-F']:.2f}" for k in ("Ours(1)", "Ours(3)")]
     assert "does **not** beat the shipped checkpoint" in text
+    assert json.loads((record / "results.json").read_text())["shipped_now"] is False  # a smoke run's Ours is not shipped
     # The main runs' plateau check: a smoke run validates at its end only, so there is no pair to score again.
     from lanegraph.experiments.paper_plan import RUNS
 
@@ -400,3 +401,24 @@ def test_the_ablation_rows_are_evaluated_at_their_last_step_and_the_main_runs_at
     with pytest.raises(InputError, match=rf"training.json: {ablation.name} was evaluated at step 1, but its evaluations "
                                          r"are of its last step \(2\)"):
         _train(ablation, configs, tmp_path / "run", record, PaperSettings(smoke=True), progress=False)
+
+
+def test_the_shipped_checkpoint_is_recognised_by_its_weights(tmp_path):
+    import shutil
+
+    from lanegraph.experiments.paper_benchmark import _shipped_now
+    from lanegraph.shipped import shipped_checkpoint
+
+    shipped = shipped_checkpoint().with_suffix(".safetensors")
+    ours = {"ours": {"checkpoint": str(tmp_path / "ours.json")}}  # the path to evaluate, as _recorded gives it
+    assert not _shipped_now({})  # no Ours recorded
+    assert not _shipped_now({"ours": {"checkpoint": None}})  # recorded without its weights
+    assert not _shipped_now(ours)  # its weights file is gone
+    shutil.copyfile(shipped, tmp_path / "ours.safetensors")
+    assert _shipped_now(ours)
+    with open(tmp_path / "ours.safetensors", "r+b") as f:  # one byte changed: other weights
+        f.seek(-1, 2)
+        last = f.read(1)
+        f.seek(-1, 2)
+        f.write(bytes([last[0] ^ 1]))
+    assert not _shipped_now(ours)

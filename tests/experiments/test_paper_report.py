@@ -195,3 +195,19 @@ def test_a_last_step_checkpoint_without_its_validation_takes_it_from_the_log(tmp
     assert validation_summary(log, {"evaluated_step": 30, "evaluated_val": None})["evaluated_val"] is None
     assert evaluated_validation(None, 20, tmp_path / "no-log.jsonl") is None  # a run whose log is gone
     assert evaluated_validation(None, 20, log) == rows[2]["val"]
+
+
+def test_the_shipped_section_says_whether_this_run_s_ours_is_shipped_now():
+    from lanegraph.experiments.paper_report import shipped_check_lines
+
+    scores = {"M-F": 0.6, "Detect": 0.7, "C-F": 0.5}
+    check = {"split": "val", "sequences": 50, "beats": True,
+             "benchmark": {"Ours(1)": scores, "Ours(3)": scores},
+             "shipped": {"Ours(1)": {**scores, "M-F": 0.5}, "Ours(3)": {**scores, "M-F": 0.55}}}
+    replaced = "\n".join(shipped_check_lines(check, shipped_now=True))
+    assert "is the shipped checkpoint now" in replaced and "| shipped when checked | 50.00 | 55.00 |" in replaced
+    waiting = "\n".join(shipped_check_lines(check, shipped_now=False))
+    assert "beats the shipped checkpoint with both windows." in waiting and "shipped checkpoint now" not in waiting
+    lost = "\n".join(shipped_check_lines({**check, "beats": False}, shipped_now=False))
+    assert "does **not** beat" in lost
+    assert shipped_check_lines(None) == []
