@@ -67,6 +67,7 @@ from lanegraph.experiments.paper_report import (
     evaluated_validation,
     hand_written_part,
     results_markdown,
+    training_log,
     training_plot,
     validation_summary,
 )
@@ -116,9 +117,8 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
         if "distinct_scenes" not in trained[name]:  # recorded before the count was: read off the same order
             trained[name] |= _schedule(cfg)
             _write_stage(record, TRAINING, trained)
-        carried = trained[name].get("evaluated_val")  # None where recorded before it was read off the log
-        if step is not None and carried is None:
-            val = evaluated_validation(carried, step, record / f"{name}-log.jsonl")
+        if step is not None and trained[name].get("evaluated_val") is None:  # recorded before it was read off the log
+            val = evaluated_validation(None, step, training_log(record / f"{name}-log.jsonl")[1])
             if val is not None:
                 trained[name]["evaluated_val"] = val
                 _write_stage(record, TRAINING, trained)
@@ -161,7 +161,7 @@ def _train(run: Run, configs: dict[str, Path], out: Path, record: Path, settings
             export_model_checkpoint(v, stage / v.name, dtype="float16")
     meta = json.loads(evaluated.read_text(encoding="utf-8")).get("metadata", {})
     atomic_write_text(record / f"{name}-log.jsonl", (run_dir / "log.jsonl").read_text(encoding="utf-8"))
-    validated = evaluated_validation(meta.get("val"), meta.get("step"), run_dir / "log.jsonl")
+    validated = evaluated_validation(meta.get("val"), meta.get("step"), training_log(run_dir / "log.jsonl")[1])
     # The run's entry is written last: a record holds a run only once its files are all there.
     trained[name] = {"checkpoint": f"{name}.json" if run.weights_kept else None, "train_s": result["train_s"],
                      "cpu_s": result.get("cpu_s"), "steps": result["steps"], "evaluated_step": meta.get("step"),

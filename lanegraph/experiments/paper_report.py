@@ -115,11 +115,11 @@ def training_log(path: Path) -> tuple[dict[int, float], dict[int, dict]]:
     return dict(sorted(loss.items())), dict(sorted(val.items()))
 
 
-def evaluated_validation(carried: dict | None, step: int | None, log: Path) -> dict | None:
+def evaluated_validation(carried: dict | None, step: int | None, validations: dict[int, dict]) -> dict | None:
     """The validation metrics of the evaluated checkpoint: what it carries (``carried``: its metadata's or its
-    record entry's), else its run's log.jsonl's at its step; a last step's checkpoint carries none, since the
-    step's validation runs after it is saved. None where neither has one."""
-    return carried or training_log(log)[1].get(step)
+    record entry's), else its run's at its step (``validations``: ``training_log``'s second part); a last step's
+    checkpoint carries none, since the step's validation runs after it is saved. None where neither has one."""
+    return carried or validations.get(step)
 
 
 def validation_summary(log: Path, entry: dict) -> dict:
@@ -136,7 +136,7 @@ def validation_summary(log: Path, entry: dict) -> dict:
     values = [v["M-F"] for v in val.values()]
     change = values[-1] - values[-2] if len(values) >= 2 else None  # the plateau test: within 1 point
     return {"last": last, "last_change": change, "evaluated_step": meta.get("step"),
-            "evaluated_val": evaluated_validation(meta.get("val"), meta.get("step"), log)}
+            "evaluated_val": evaluated_validation(meta.get("val"), meta.get("step"), val)}
 
 
 def training_plot(record: Path, names: tuple[str, ...], path: Path, plateau: dict | None = None,

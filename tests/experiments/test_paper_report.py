@@ -181,7 +181,7 @@ def test_each_ablation_row_shows_its_change_from_the_row_above_with_an_interval(
 def test_a_last_step_checkpoint_without_its_validation_takes_it_from_the_log(tmp_path):
     import json
 
-    from lanegraph.experiments.paper_report import evaluated_validation, validation_summary
+    from lanegraph.experiments.paper_report import evaluated_validation, training_log, validation_summary
 
     log = tmp_path / "log.jsonl"
     rows = [{"step": 10, "loss": 3.0}, {"step": 10, "val": {"M-F": 0.4, "Detect": 0.5, "C-F": 0.3}},
@@ -193,8 +193,8 @@ def test_a_last_step_checkpoint_without_its_validation_takes_it_from_the_log(tmp
     kept = {"M-F": 0.9, "Detect": 0.9, "C-F": 0.9}  # what the checkpoint recorded wins over the log
     assert validation_summary(log, {"evaluated_step": 10, "evaluated_val": kept})["evaluated_val"] == kept
     assert validation_summary(log, {"evaluated_step": 30, "evaluated_val": None})["evaluated_val"] is None
-    assert evaluated_validation(None, 20, tmp_path / "no-log.jsonl") is None  # a run whose log is gone
-    assert evaluated_validation(None, 20, log) == rows[2]["val"]
+    assert evaluated_validation(None, 20, training_log(tmp_path / "no-log.jsonl")[1]) is None  # a run whose log is gone
+    assert evaluated_validation(None, 20, training_log(log)[1]) == rows[2]["val"]
 
 
 def test_the_shipped_section_says_whether_this_run_s_ours_is_shipped_now():
