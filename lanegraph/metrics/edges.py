@@ -37,11 +37,24 @@ Definition (docs/metrics.md, "C-F (edges)"):
 
 A ground truth whose super-lane has more than :data:`MAX_CHAIN_LANES` pieces is refused (step 3 makes
 every run of a chain a candidate), like a sample above the lane limit (docs/metrics.md, "Limits").
+
+Read beside it, on the same kept predictions, assignment and super-edges (:class:`EdgeMatch`):
+
+- **Edge AP** (:class:`EdgeAP`): no edge threshold. Every distinct listed pair (i, j), i ≠ j, of kept
+  predictions (its highest listed probability, 0 included) is ranked by probability, pooled over the
+  dataset. A pair is a TP when it finds a super-edge that no higher-ranked pair of its sample found,
+  ignored when that super-edge was found already or both ends lie on one super-lane, else an FP.
+  Recall is over every ground-truth super-edge; AP = Σ_k P_k · (R_k − R_{k−1}) at the ranks where
+  recall grows (non-interpolated, as sklearn's ``average_precision_score``), pairs of one probability
+  (as float32) forming one group whose precision and recall are taken at its end.
+- **The ceiling** (:class:`EdgeCeiling`): a perfect edge decision on the model's own lanes — a
+  super-edge (s, t) is found when some kept prediction is assigned to s and some to t; no FP.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from functools import cached_property
 
 import numpy as np
 
@@ -168,6 +181,83 @@ class EdgeOutcomes:
         return self.unassigned_end + self.unconnected + self.reversed
 
 
+# What a ranked pair is to Edge AP (:attr:`RankedEdges.outcomes`).
+PAIR_FP, PAIR_TP, PAIR_IGNORED = 0, 1, -1
+
+
+@dataclass(frozen=True, eq=False)  # arrays: no field-wise ==
+class RankedEdges:
+    """One sample's distinct listed pairs of kept predictions as Edge AP ranks them
+    (:meth:`EdgeMatch.ranked`): int8 and float32 to keep a dataset's millions of pairs small."""
+
+    scores: np.ndarray  # (E,) float32 edge probability of each pair
+    outcomes: np.ndarray  # (E,) int8: PAIR_TP, PAIR_FP or PAIR_IGNORED
+    gt_edges: int  # the sample's ground-truth super-edges (recall's denominator, reachable or not)
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeMatch:
+    """One sample under steps 1–3 of the definition (:meth:`EdgeMetrics.match`), every listed pair kept
+    whatever its probability; the edge metrics count from it without looking at the graphs again."""
+
+    kept: np.ndarray  # (P,) indices of the kept predictions among the predicted lanes
+    where: np.ndarray  # (P,) super-lane of each kept prediction, −1 where unassigned (beyond the gate)
+    groups: list[list[int]]  # super-lanes: ground-truth lane indices in chain order
+    lane_super: np.ndarray  # (G,) super-lane of each ground-truth lane
+    super_edges: np.ndarray  # (K,) sorted distinct codes s · n_super + t of the super-edges (s, t)
+    pairs: np.ndarray  # (E, 2) distinct (i, j), i ≠ j, as positions in ``kept``, sorted
+    pair_scores: np.ndarray  # (E,) each pair's edge probability (the highest of its listings)
+
+    @property
+    def n_super(self) -> int:
+        """The base of the super-edge codes (the super-lanes, at least 1)."""
+        return max(len(self.groups), 1)
+
+    @cached_property  # the edge metrics of one sample each ask for it
+    def classified(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step 4 for every pair (E,): (its code S(i) · n_super + S(j), meaningful where ``found``; inside one
+        super-lane; found (S(i) → S(j) a super-edge); reversed (S(j) → S(i) one, not found))."""
+        sa, sb = self.where[self.pairs[:, 0]], self.where[self.pairs[:, 1]]
+        both = (sa >= 0) & (sb >= 0)
+        inside = both & (sa == sb)  # duplicates or pieces of one lane linked: ignored
+        code, back = sa * self.n_super + sb, sb * self.n_super + sa
+        found = both & ~inside & np.isin(code, self.super_edges)
+        reversed_ = both & ~inside & ~found & np.isin(back, self.super_edges)
+        return code, inside, found, reversed_
+
+    def outcomes(self, assoc_thresh: float) -> EdgeOutcomes:
+        """C-F (edges)'s count of the pairs above ``assoc_thresh`` (the predicted edges)."""
+        code, inside, found, reversed_ = self.classified
+        use = self.pair_scores > assoc_thresh
+        both = use & (self.where[self.pairs[:, 0]] >= 0) & (self.where[self.pairs[:, 1]] >= 0)
+        hit = use & found
+        return EdgeOutcomes(samples=1, kept=len(self.kept), kept_assigned=int((self.where >= 0).sum()),
+                            gt_edges=len(self.super_edges), predicted=int(use.sum()), found=int(hit.sum()),
+                            found_distinct=len(np.unique(code[hit])), reversed=int((use & reversed_).sum()),
+                            unconnected=int((both & ~inside & ~found & ~reversed_).sum()),
+                            unassigned_end=int((use & ~both).sum()), inside=int((use & inside).sum()))
+
+    def ranked(self) -> RankedEdges:
+        """Every pair with its outcome for Edge AP: of the pairs finding one super-edge, the most probable
+        is the TP and the others are ignored (whichever of equals: they fall in one group of the ranking)."""
+        code, inside, found, _ = self.classified
+        scores = self.pair_scores.astype(np.float32)
+        outcomes = np.where(inside, PAIR_IGNORED, PAIR_FP).astype(np.int8)
+        hits = np.nonzero(found)[0]
+        hits = hits[np.argsort(-scores[hits], kind="stable")]
+        outcomes[hits] = PAIR_IGNORED
+        outcomes[hits[np.unique(code[hits], return_index=True)[1]]] = PAIR_TP  # the first of each super-edge
+        return RankedEdges(scores, outcomes, len(self.super_edges))
+
+    def ceiling(self) -> tuple[int, int]:
+        """(tp, fn) of a perfect edge decision on these lanes: a super-edge (s, t) is found when some kept
+        prediction is assigned to s and some to t."""
+        on = np.zeros(self.n_super, bool)
+        on[self.where[self.where >= 0]] = True
+        found = int((on[self.super_edges // self.n_super] & on[self.super_edges % self.n_super]).sum())
+        return found, len(self.super_edges) - found
+
+
 class EdgeMetrics:
     """Accumulate :meth:`update` over samples, then :meth:`compute` (or sum :meth:`counters`)."""
 
@@ -180,20 +270,21 @@ class EdgeMetrics:
     def assign(self, pred: LaneGraph, gt: LaneGraph) -> tuple[np.ndarray, np.ndarray, list[list[int]], set]:
         """(kept prediction indices (P,), the super-lane of each kept prediction or −1 (P,), super-lanes,
         super-edges) for one sample."""
-        kept, where, groups, codes = self._assign(pred, gt)
+        kept, where, groups, _, codes = self._assign(pred, gt)
         n = max(len(groups), 1)
         return kept, where, groups, {(int(c // n), int(c % n)) for c in codes}
 
     def _assign(self, pred: LaneGraph, gt: LaneGraph, distances: tuple[np.ndarray, np.ndarray] | None = None
-                ) -> tuple[np.ndarray, np.ndarray, list[list[int]], np.ndarray]:
-        """:meth:`assign` with the super-edges as codes (:func:`_super_lanes`)."""
+                ) -> tuple[np.ndarray, np.ndarray, list[list[int]], np.ndarray, np.ndarray]:
+        """:meth:`assign` with the super-lane of every ground-truth lane (G,) before the super-edges, and
+        these as codes (:func:`_super_lanes`)."""
         check_lane_count(len(pred), pred.sample_id, "predictions")
         check_lane_count(len(gt), gt.sample_id, "ground truth")
         kept = np.nonzero(pred.scores > self.exist_thresh)[0]
         groups, rings, of, s_codes = _super_lanes(gt, self.joint_angle_deg, "ground truth")
         where = np.full(len(kept), -1)
         if not (len(kept) and len(gt)):
-            return kept, where, groups, s_codes
+            return kept, where, groups, of, s_codes
         n_g = len(gt)
         if distances is None:
             distances = kept_pair_distances(pred, gt, self.exist_thresh, self.grid)
@@ -218,25 +309,36 @@ class EdgeMetrics:
                     best_cost[nearer], owner[nearer] = d[nearer], s
             ok = best_cost <= self.gate
             where[rows][ok] = owner[ok]
-        return kept, where, groups, s_codes
+        return kept, where, groups, of, s_codes
 
-    def _predicted_edges(self, pred: LaneGraph, kept: np.ndarray, where: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The super-lanes (or −1) of both ends of every distinct predicted edge between kept predictions
-        (step 1 of the definition): (from (E,), to (E,))."""
+    def match(self, pred: LaneGraph, gt: LaneGraph,
+              distances: tuple[np.ndarray, np.ndarray] | None = None) -> EdgeMatch:
+        """Steps 1–3 of the definition for one sample (every listed pair, whatever its probability): what
+        C-F (edges), :class:`EdgeAP`, :class:`EdgeCeiling` and the distance bands count from. ``distances``:
+        this sample's :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the caller formed
+        them already (else formed here)."""
+        kept, where, groups, of, s_codes = self._assign(pred, gt, distances)
         pos = np.full(len(pred), -1)
         pos[kept] = np.arange(len(kept))
-        a, b = pred.edges[:, 0], pred.edges[:, 1]
-        use = (a != b) & (pred.edge_scores > self.assoc_thresh) & (pos[a] >= 0) & (pos[b] >= 0)
+        a, b = pos[pred.edges[:, 0]], pos[pred.edges[:, 1]]
+        use = (a != b) & (a >= 0) & (b >= 0)
         n = max(len(kept), 1)
-        pairs = np.unique(pos[a[use]] * n + pos[b[use]])  # distinct (i, j): an edge listed twice is one
-        return where[pairs // n], where[pairs % n]
+        code, score = a[use] * n + b[use], pred.edge_scores[use]
+        # One row per distinct pair (an edge listed twice is one), with its highest probability: the pair is
+        # predicted at a threshold when any of its listings is, as C-F (edges) counts it.
+        order = np.lexsort((-score, code))
+        first = np.unique(code[order], return_index=True)[1]
+        pick = order[first]
+        pairs = np.stack([code[pick] // n, code[pick] % n], axis=1).reshape(-1, 2)
+        return EdgeMatch(kept, where, groups, of, s_codes, pairs, score[pick])
 
-    def update(self, pred: LaneGraph, gt: LaneGraph,
-               distances: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+    def update(self, pred: LaneGraph, gt: LaneGraph, distances: tuple[np.ndarray, np.ndarray] | None = None,
+               match: EdgeMatch | None = None) -> None:
         """Add one sample: a predicted and a ground-truth graph in the same cam-ground frame (metres).
         ``distances``: this sample's :func:`~lanegraph.metrics.definitions.kept_pair_distances` where the
-        caller formed them already (else formed here)."""
-        o = self.outcomes(pred, gt, distances)
+        caller formed them already (else formed here); ``match``: its :meth:`match` where the caller has it
+        (then neither graph is looked at again)."""
+        o = (self.match(pred, gt, distances) if match is None else match).outcomes(self.assoc_thresh)
         self.samples += 1
         self.tp += o.found_distinct
         self.fp += o.false_positives
@@ -246,19 +348,12 @@ class EdgeMetrics:
                  distances: tuple[np.ndarray, np.ndarray] | None = None) -> EdgeOutcomes:
         """What became of each predicted edge of one sample (and of each kept prediction): what
         :meth:`update` counts (TP ``found_distinct``, FP ``false_positives``), by outcome."""
-        kept, where, groups, s_codes = self._assign(pred, gt, distances)
-        n_s = max(len(groups), 1)
-        sa, sb = self._predicted_edges(pred, kept, where)
-        both = (sa >= 0) & (sb >= 0)
-        inside = both & (sa == sb)  # a link inside one super-lane: duplicates or pieces of one lane, ignored
-        code, back = sa * n_s + sb, sb * n_s + sa
-        hit = both & ~inside & np.isin(code, s_codes)
-        reversed_ = both & ~inside & ~hit & np.isin(back, s_codes)
-        return EdgeOutcomes(samples=1, kept=len(kept), kept_assigned=int((where >= 0).sum()),
-                            gt_edges=len(s_codes), predicted=len(sa), found=int(hit.sum()),
-                            found_distinct=len(np.unique(code[hit])), reversed=int(reversed_.sum()),
-                            unconnected=int((both & ~inside & ~hit & ~reversed_).sum()),
-                            unassigned_end=int((~both).sum()), inside=int(inside.sum()))
+        return self.match(pred, gt, distances).outcomes(self.assoc_thresh)
+
+    def ranked(self, pred: LaneGraph, gt: LaneGraph,
+               distances: tuple[np.ndarray, np.ndarray] | None = None) -> RankedEdges:
+        """One sample's pairs as :class:`EdgeAP` ranks them (:meth:`EdgeMatch.ranked`)."""
+        return self.match(pred, gt, distances).ranked()
 
     def counters(self) -> list[float]:
         """(tp, fp, fn, samples): the counters of several sample sets add up to those of their union, and
@@ -280,3 +375,79 @@ def summarize_edge_counters(counters) -> dict:
     cr = tp / (tp + fn + 1e-4)
     return {"C-F": 2 * cp * cr / (cp + cr + 0.001), "C-P": cp, "C-R": cr, "tp": tp, "fp": fp, "fn": fn,
             "gt_edges": tp + fn, "samples": samples}
+
+
+def edge_average_precision(scores: np.ndarray, is_tp: np.ndarray, gt_edges: int) -> float:
+    """Edge AP of ranked pairs: scores (E,) and whether each is a TP (E,) bool, ignored pairs left out,
+    recall over ``gt_edges``. AP = Σ_k P_k · (R_k − R_{k−1}) over groups of equal score, most probable
+    first, P and R taken after each whole group (so the order inside a tie changes nothing); 0 where
+    there is no super-edge or no pair."""
+    if gt_edges <= 0 or not len(scores):
+        return 0.0
+    order = np.argsort(-scores, kind="stable")  # one sort of the dataset's pairs
+    s, tp = scores[order], np.cumsum(is_tp[order])
+    ends = np.append(np.nonzero(s[1:] != s[:-1])[0], len(s) - 1)  # each group's last rank
+    tp_at = tp[ends]
+    gain = np.diff(tp_at, prepend=0) / gt_edges  # R_k − R_{k−1}: nonzero only where a group holds a TP
+    return float((tp_at / (ends + 1) * gain).sum())
+
+
+class EdgeAP:
+    """Edge AP (module docstring) over samples: :meth:`update` (or :meth:`add` a sample's
+    :class:`RankedEdges`), then :meth:`compute`. ``a + b`` pools two sample sets' pairs (their union's AP:
+    AP itself does not add up, the records do)."""
+
+    def __init__(self, exist_thresh: float = 0.3, gate: float = 0.05, joint_angle_deg: float = 30.0,
+                 grid: BEVGrid = TARGET_GRID) -> None:
+        self.rules = EdgeMetrics(exist_thresh, gate=gate, joint_angle_deg=joint_angle_deg, grid=grid)
+        self.records: list[RankedEdges] = []  # one a sample; concatenated (and sorted) once, in compute
+
+    def update(self, pred: LaneGraph, gt: LaneGraph, distances: tuple[np.ndarray, np.ndarray] | None = None,
+               match: EdgeMatch | None = None) -> None:
+        """Add one sample (graphs in the cam-ground frame, metres; ``distances`` and ``match`` as
+        :meth:`EdgeMetrics.update` takes them)."""
+        self.add((self.rules.match(pred, gt, distances) if match is None else match).ranked())
+
+    def add(self, ranked: RankedEdges) -> None:
+        self.records.append(ranked)
+
+    def __add__(self, other: EdgeAP) -> EdgeAP:
+        out = EdgeAP()
+        out.rules, out.records = self.rules, self.records + other.records
+        return out
+
+    def compute(self) -> dict:
+        """"AP", "gt_edges" (recall's denominator), "pairs" (ranked), "tp", "fp", "ignored" (pairs by
+        outcome; tp is the super-edges some pair finds) and "samples"."""
+        scores = np.concatenate([r.scores for r in self.records]) if self.records else np.zeros(0, np.float32)
+        outcomes = np.concatenate([r.outcomes for r in self.records]) if self.records else np.zeros(0, np.int8)
+        gt_edges = sum(r.gt_edges for r in self.records)
+        ranked = outcomes != PAIR_IGNORED
+        return {"AP": edge_average_precision(scores[ranked], outcomes[ranked] == PAIR_TP, gt_edges),
+                "gt_edges": gt_edges, "pairs": len(scores), "tp": int((outcomes == PAIR_TP).sum()),
+                "fp": int((outcomes == PAIR_FP).sum()), "ignored": int((~ranked).sum()), "samples": len(self.records)}
+
+
+class EdgeCeiling:
+    """The ceiling of C-F (edges) (module docstring): :meth:`update` over samples, then :meth:`compute`
+    (or sum :meth:`counters`)."""
+
+    def __init__(self, exist_thresh: float = 0.3, gate: float = 0.05, joint_angle_deg: float = 30.0,
+                 grid: BEVGrid = TARGET_GRID) -> None:
+        self.rules = EdgeMetrics(exist_thresh, gate=gate, joint_angle_deg=joint_angle_deg, grid=grid)
+        self.tp = self.fn = self.samples = 0
+
+    def update(self, pred: LaneGraph, gt: LaneGraph, distances: tuple[np.ndarray, np.ndarray] | None = None,
+               match: EdgeMatch | None = None) -> None:
+        """Add one sample (as :meth:`EdgeMetrics.update`)."""
+        tp, fn = (self.rules.match(pred, gt, distances) if match is None else match).ceiling()
+        self.tp, self.fn, self.samples = self.tp + tp, self.fn + fn, self.samples + 1
+
+    def counters(self) -> list[float]:
+        """(tp, fn, samples): they add up over sample sets."""
+        return [float(self.tp), float(self.fn), float(self.samples)]
+
+    def compute(self) -> dict:
+        """"C-F", "C-R" (C-F (edges)'s formulas with no false positive), "tp", "fn"."""
+        r = summarize_edge_counters([self.tp, 0, self.fn, self.samples])
+        return {k: r[k] for k in ("C-F", "C-R", "tp", "fn")}

@@ -230,3 +230,161 @@ def test_a_chain_of_more_pieces_than_the_limit_is_refused_in_one_line():
     assert str(e.value) == message
     with pytest.raises(InputError, match=f"^ground truth: sample 's/1': {MAX_CHAIN_LANES + 1} lanes continue"):
         EdgeMetrics().update(whole, too_long)
+
+
+# Edge AP and the ceiling (docs/metrics.md, "Edge AP" and "The ceiling").
+
+def ap_of(*pairs):
+    from lanegraph.metrics.edges import EdgeAP
+
+    m = EdgeAP()
+    for p, g in pairs:
+        m.update(p, g)
+    return m.compute()
+
+
+# The junction predicted exactly, four pairs listed: A → B 0.9 (TP), C → B 0.7 (FP: no such edge),
+# A → C 0.6 (TP), B → A 0.2 (FP: reversed).
+RANKED = pred(JUNCTION.control_points, [[0, 1], [2, 1], [0, 2], [1, 0]], edge_scores=[0.9, 0.7, 0.6, 0.2])
+SHARP = LaneGraph(np.array([lane(0, 2, 0, 20), [[0, 20], [8, 28], [20, 30]]]), edges=np.array([[0, 1]]))  # 45°: 1 edge
+
+
+def test_edge_ap_worked_case_a():
+    r = ap_of((RANKED, JUNCTION))
+    # P = 1 at rank 1 (R = 1/2), P = 2/3 at rank 3 (R = 2/2): AP = 1 · 1/2 + 2/3 · 1/2.
+    assert r == {"AP": pytest.approx(5 / 6, abs=1e-12), "gt_edges": 2, "pairs": 4, "tp": 2, "fp": 2, "ignored": 0,
+                 "samples": 1}
+    # C-F (edges) at its threshold 0.4 keeps the first three: tp 2, fp 1.
+    assert (edges_of((RANKED, JUNCTION))["tp"], edges_of((RANKED, JUNCTION))["fp"]) == (2, 1)
+
+
+def test_edge_ap_duplicates_are_ignored_and_change_nothing():
+    # (b): a copy A′ of A 0.3 m aside, A′ → B at 0.95 and A → A′ at 0.99: A′ → B now finds A → B, A → B
+    # (0.9) is ignored (found already), A → A′ is inside one lane (ignored).
+    cp = np.concatenate([JUNCTION.control_points, JUNCTION.control_points[:1] + [0.3, 0.0]])
+    dup = pred(cp, [[0, 1], [2, 1], [0, 2], [1, 0], [3, 1], [0, 3]], edge_scores=[0.9, 0.7, 0.6, 0.2, 0.95, 0.99])
+    r = ap_of((dup, JUNCTION))
+    assert (r["AP"], r["pairs"], r["tp"], r["fp"], r["ignored"]) == (pytest.approx(5 / 6, abs=1e-12), 6, 2, 2, 2)
+    ranked = EdgeMetrics().ranked(dup, JUNCTION)
+    # Pairs in order A → B (found already), A → C, A → A′ (inside), B → A, C → B, A′ → B (the first to find A → B).
+    assert ranked.outcomes.tolist() == [-1, 1, -1, 0, 0, 1]
+    assert ranked.outcomes.dtype == np.int8 and ranked.scores.dtype == np.float32 and ranked.gt_edges == 2
+    assert ranked.scores.tolist() == pytest.approx([0.9, 0.6, 0.99, 0.2, 0.7, 0.95])
+
+
+def test_edge_ap_ties_are_one_group_taken_at_its_end():
+    # (c): A → C moved to 0.75 (before C → B) gives AP 1; to 0.65 (after) 5/6; tied with C → B at 0.7, the
+    # group {C → B, A → C} is scored at its end (P = 2/3 there): 5/6, as if the FP came first.
+    at = lambda s: ap_of((pred(JUNCTION.control_points, [[0, 1], [2, 1], [0, 2], [1, 0]],
+                               edge_scores=[0.9, 0.7, s, 0.2]), JUNCTION))["AP"]
+    assert (at(0.75), at(0.65), at(0.7)) == (pytest.approx(1.0), pytest.approx(5 / 6), pytest.approx(5 / 6))
+    # Two TPs tied with one FP: P = 2/3 at R = 1, whatever the order inside the tie.
+    assert ap_of((pred(JUNCTION.control_points, [[0, 1], [2, 1], [0, 2]], edge_scores=[0.5, 0.5, 0.5]),
+                  JUNCTION))["AP"] == pytest.approx(2 / 3)
+
+
+def test_edge_ap_pools_the_dataset_and_counts_unreachable_edges():
+    # (d): a second frame, the 45° turn predicted with its edge at 0.5: ranks 0.9 TP, 0.7 FP, 0.6 TP, 0.5 TP,
+    # 0.2 FP over 3 super-edges: AP = (1 + 2/3 + 3/4) / 3.
+    r = ap_of((RANKED, JUNCTION), (pred(SHARP.control_points, [[0, 1]], edge_scores=[0.5]), SHARP))
+    assert (r["AP"], r["gt_edges"], r["tp"]) == (pytest.approx(29 / 36, abs=1e-12), 3, 3)
+    # (e): the second frame predicts nothing; its super-edge still counts in recall: (1 + 2/3) / 3.
+    r = ap_of((RANKED, JUNCTION), (LaneGraph.empty(), SHARP))
+    assert (r["AP"], r["gt_edges"], r["tp"], r["pairs"]) == (pytest.approx(5 / 9, abs=1e-12), 3, 2, 4)
+
+
+def test_edge_ap_without_predictions_edges_or_scorable_pairs_is_zero():
+    nothing = LaneGraph.empty()
+    assert ap_of((LaneGraph.empty(), JUNCTION)) == {"AP": 0.0, "gt_edges": 2, "pairs": 0, "tp": 0, "fp": 0,
+                                                    "ignored": 0, "samples": 1}
+    assert ap_of() == {"AP": 0.0, "gt_edges": 0, "pairs": 0, "tp": 0, "fp": 0, "ignored": 0, "samples": 0}
+    # No ground-truth edge: linked duplicates are ignored, pairs on no lane are FPs; AP is 0, defined.
+    one = LaneGraph(np.array([lane(0, 5, 0, 40)]))
+    r = ap_of((pred([lane(0, 5, 0, 40), lane(0.3, 5, 0.3, 40)], [[0, 1], [1, 0]]), one))
+    assert (r["AP"], r["gt_edges"], r["pairs"], r["ignored"]) == (0.0, 0, 2, 2)
+    r = ap_of((pred(JUNCTION.control_points, [[0, 1], [0, 2]]), nothing))
+    assert (r["AP"], r["gt_edges"], r["fp"]) == (0.0, 0, 2)
+    # Every pair ignored (inside one lane), ground-truth edges there: AP 0.
+    r = ap_of((pred(JUNCTION.control_points[[0, 0]] + [[0.0, 0.0]], [[0, 1], [1, 0]]), JUNCTION))
+    assert (r["AP"], r["gt_edges"], r["pairs"], r["ignored"], r["tp"], r["fp"]) == (0.0, 2, 2, 2, 0, 0)
+
+
+def test_edge_ap_ranks_each_distinct_pair_once_at_its_highest_probability():
+    # A → B listed at 0.1 and 0.9 is one pair at 0.9; self-pairs and pairs to dropped lanes are not ranked;
+    # probability 0 is ranked.
+    cp = np.concatenate([JUNCTION.control_points, [lane(15, 5, 15, 40)]])
+    p = pred(cp, [[0, 1], [0, 1], [0, 0], [0, 3], [0, 2]], scores=np.array([0.9, 0.9, 0.9, 0.2]),
+             edge_scores=[0.1, 0.9, 1.0, 1.0, 0.0])
+    ranked = EdgeMetrics().ranked(p, JUNCTION)
+    assert ranked.scores.tolist() == [pytest.approx(0.9), 0.0] and ranked.outcomes.tolist() == [1, 1]
+    assert ap_of((p, JUNCTION))["AP"] == pytest.approx(1.0)
+
+
+def test_edge_ap_agrees_with_c_f_edges_at_every_threshold_and_with_sklearn():
+    from lanegraph.metrics.edges import PAIR_IGNORED, PAIR_TP, EdgeAP
+
+    gts, preds = random_lane_graphs(12, lanes=6, seed=21)
+    ap = EdgeAP()
+    for g, p in zip(gts, preds):
+        ap.update(p, g)
+    scores = np.concatenate([r.scores for r in ap.records])
+    outcomes = np.concatenate([r.outcomes for r in ap.records])
+    r = ap.compute()
+    assert r["tp"] > 5 and r["fp"] > 5 and r["ignored"] > 5 and r["AP"] > 0  # a real mix
+    # Above a threshold, the TP pairs are C-F (edges)'s TP and the FP pairs its FP.
+    for thresh in (0.0, 0.13, 0.4, 0.77):
+        e = edges_of(*zip(preds, gts), assoc_thresh=thresh)
+        above = scores > thresh
+        assert (e["tp"], e["fp"]) == (int((above & (outcomes == PAIR_TP)).sum()),
+                                      int((above & (outcomes == 0)).sum())), thresh
+        assert e["gt_edges"] == r["gt_edges"]
+    # sklearn's AP has recall over the TP pairs only: ours is it times (TP pairs / super-edges).
+    sklearn_metrics = pytest.importorskip("sklearn.metrics")
+    keep = outcomes != PAIR_IGNORED
+    want = sklearn_metrics.average_precision_score(outcomes[keep] == PAIR_TP, scores[keep]) * r["tp"] / r["gt_edges"]
+    assert r["AP"] == pytest.approx(want, abs=1e-12)
+    # Records pool: two halves added are the whole.
+    a, b = EdgeAP(), EdgeAP()
+    for k, (g, p) in enumerate(zip(gts, preds)):
+        (a if k % 2 else b).update(p, g)
+    assert (a + b).compute() == r | {"AP": pytest.approx(r["AP"], abs=1e-12)}
+
+
+def ceiling_of(*pairs):
+    from lanegraph.metrics.edges import EdgeCeiling
+
+    m = EdgeCeiling()
+    for p, g in pairs:
+        m.update(p, g)
+    return m.compute()
+
+
+def test_the_ceiling_worked_cases():
+    cp = JUNCTION.control_points
+    # (a) the junction predicted exactly, no edge listed: C-F (edges) finds nothing, the ceiling both.
+    r = ceiling_of((pred(cp), JUNCTION))
+    assert (r["tp"], r["fn"]) == (2, 0) and r["C-R"] == pytest.approx(2 / 2.0001) and r["C-F"] == pytest.approx(EPS_F)
+    assert edges_of((pred(cp), JUNCTION))["fn"] == 2
+    # (b) only A and B predicted (and A twice): A → B is within reach, A → C is not.
+    r = ceiling_of((pred(cp[[0, 1, 0]]), JUNCTION))
+    assert r == {"tp": 1, "fn": 1, "C-R": pytest.approx(1 / 2.0001), "C-F": pytest.approx(0.66618, abs=1e-5)}
+    # (c) A 3 m aside (beyond the gate, on no lane): nothing within reach.
+    r = ceiling_of((pred(np.concatenate([cp[:1] + [3.0, 0.0], cp[1:]])), JUNCTION))
+    assert (r["tp"], r["fn"], r["C-F"]) == (0, 2, 0.0)
+    # No predictions, no ground truth.
+    assert ceiling_of((LaneGraph.empty(), JUNCTION))["fn"] == 2
+    assert ceiling_of((pred(cp, [[0, 1]]), LaneGraph.empty())) == {"C-F": 0.0, "C-R": 0.0, "tp": 0, "fn": 0}
+
+
+def test_the_ceiling_bounds_c_f_edges_recall():
+    from lanegraph.metrics.edges import EdgeCeiling
+
+    gts, preds = random_lane_graphs(12, lanes=6, seed=21)
+    ceiling, a, b = EdgeCeiling(), EdgeCeiling(), EdgeCeiling()
+    for k, (g, p) in enumerate(zip(gts, preds)):
+        ceiling.update(p, g)
+        (a if k % 2 else b).update(p, g)
+    e = edges_of(*zip(preds, gts), assoc_thresh=0.0)
+    r = ceiling.compute()
+    assert e["tp"] <= r["tp"] < r["tp"] + r["fn"] == e["gt_edges"]
+    assert np.add(a.counters(), b.counters()).tolist() == ceiling.counters()

@@ -128,14 +128,14 @@ def test_edges_and_sequence_means_are_carried():
     edges = EdgeMetrics(assoc_thresh=0.3)
     for g, p in zip(gts, preds[:8] + [LaneGraph.empty(gts[8].sample_id)]):
         edges.update(p, g)
-    assert out["edges"] == edges.compute() and out["edges"]["tp"] > 0
+    assert {k: out["edges"][k] for k in edges.compute()} == edges.compute() and out["edges"]["tp"] > 0
     assert sorted(out["per_sequence_edges"]) == ["s0", "s1", "s2"]
     assert np.sum(list(out["per_sequence_edges"].values()), axis=0).tolist() == edges.counters()
     # Each sequence's own metrics, averaged (not the pooled numbers).
     own = [summarize_counters(c) for c in out["per_sequence"].values()]
     own_edges = [summarize_edge_counters(c) for c in out["per_sequence_edges"].values()]
     mean = out["sequence_mean"]
-    assert set(mean) == {"M-F", "Detect", "C-F", "C-F (edges)"}
+    assert set(mean) == {"M-F", "Detect", "C-F", "C-F (edges)", "edge AP"}
     for key in ("M-F", "Detect", "C-F"):
         assert mean[key] == pytest.approx(np.mean([m[key] for m in own]), abs=1e-12), key
     assert mean["C-F (edges)"] == pytest.approx(np.mean([m["C-F"] for m in own_edges]), abs=1e-12)
@@ -232,3 +232,34 @@ def test_distances_shared_by_the_strict_and_edge_metrics_change_no_number(monkey
         with pytest.raises(ValueError, match="kept predictions × ground-truth lanes"):
             metric().update(preds[0], gts[0], (d[0][:, :1], d[1][:, :1]))  # one lane's columns only
     assert kept_pair_distances(LaneGraph.empty("x/0"), gts[0], 0.3, StrictMetrics().grid) is None
+
+
+def test_edge_ap_ceiling_and_bands_are_carried():
+    """``edges`` gains AP (its ranking's counts) and the ceiling, the result ``by_distance``, the sequence
+    means each sequence's own AP: the numbers of EdgeAP, EdgeCeiling and DistanceBandMetrics fed the
+    matched pairs, JSON-ready; the existing keys stay."""
+    from lanegraph.metrics.distance_bands import DistanceBandMetrics
+    from lanegraph.metrics.edges import EdgeAP, EdgeCeiling, EdgeMetrics
+
+    gts, preds = random_lane_graphs(9, lanes=5, seed=8)
+    name = lambda graphs: [dataclasses.replace(g, sample_id=f"s{k % 3}/{k}") for k, g in enumerate(graphs)]
+    gts, preds = name(gts), name(preds)
+    out = score_graphs(gts, preds[:8], assoc_thresh=0.3, per_sequence=True)
+    ap, ceiling, bands, edges = EdgeAP(), EdgeCeiling(), DistanceBandMetrics(assoc_thresh=0.3), EdgeMetrics(assoc_thresh=0.3)
+    own = {}
+    for g, p in zip(gts, preds[:8] + [LaneGraph.empty(gts[8].sample_id)]):
+        for m in (ap, ceiling, bands, edges, own.setdefault(sequence_of(g.sample_id), EdgeAP())):
+            m.update(p, g)
+    r = ap.compute()
+    assert set(out["edges"]) == {"C-F", "C-P", "C-R", "tp", "fp", "fn", "gt_edges", "samples", "AP", "ranking",
+                                 "ceiling"}
+    assert out["edges"]["AP"] == r["AP"] and 0 < r["AP"] < 1
+    assert out["edges"]["ranking"] == {k: r[k] for k in ("pairs", "tp", "fp", "ignored")} and r["gt_edges"] == \
+        out["edges"]["gt_edges"]
+    assert out["edges"]["ceiling"] == ceiling.compute() and out["edges"]["ceiling"]["tp"] >= out["edges"]["tp"]
+    assert out["by_distance"] == bands.compute() and list(out["by_distance"]) == ["0-15 m", "15-30 m", "30-50 m"]
+    assert out["sequence_mean"]["edge AP"] == pytest.approx(np.mean([a.compute()["AP"] for a in own.values()]),
+                                                           abs=1e-12)
+    assert out["sequence_mean"]["edge AP"] != pytest.approx(out["edges"]["AP"], abs=1e-9)
+    assert json.loads(json.dumps(out)) == out  # plain numbers only
+    assert score_graphs([], [])["edges"]["AP"] == 0.0 and score_graphs([], [])["sequence_mean"]["edge AP"] == 0.0
