@@ -72,6 +72,54 @@ def window(times: np.ndarray, ref: int, past: int, future: int, spacing_s: float
     return picks
 
 
+def _logit(p: np.ndarray) -> np.ndarray:
+    p = np.clip(p, 1e-6, 1 - 1e-6)
+    return np.log(p) - np.log1p(-p)
+
+
+def _unit(v: np.ndarray, chord: np.ndarray) -> np.ndarray:
+    v = np.where((np.linalg.norm(v, axis=-1) > 1e-9)[..., None], v, chord)
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
+def edge_scores(metres: np.ndarray, score: np.ndarray, edge_p: np.ndarray, rule: dict) -> np.ndarray:
+    """Every pair's edge score (Q, Q) by the contract's postprocessing.edge_decoding."""
+    if rule["rule"] == "probability":
+        return edge_p
+    chord = metres[:, 2] - metres[:, 0]
+    start, end = _unit(metres[:, 1] - metres[:, 0], chord), _unit(metres[:, 2] - metres[:, 1], chord)
+    s = rule["gap_scale_m"]
+    d = metres[None, :, 0] - metres[:, None, 2]  # [i, j]: end of i -> start of j, (Q, Q, 2)
+    ahead = (d * end[:, None]).sum(-1)
+    aside = np.abs(d[..., 0] * end[:, None, 1] - d[..., 1] * end[:, None, 0])
+    t = np.linspace(0.0, 1.0, rule["curve_samples"])[:, None]
+    pts = (1 - t) ** 2 * metres[:, None, 0] + 2 * t * (1 - t) * metres[:, None, 1] + t ** 2 * metres[:, None, 2]
+    end_to_j = np.linalg.norm(pts[None, :] - metres[:, None, None, 2], axis=-1).min(-1)  # [i, j]
+    start_to_i = np.linalg.norm(pts[:, None] - metres[None, :, None, 0], axis=-1).min(-1)  # [i, j]
+    le = _logit(score)
+    features = np.stack([_logit(edge_p), _logit(edge_p.T), np.broadcast_to(le[:, None], ahead.shape),
+                         np.broadcast_to(le[None, :], ahead.shape), -np.linalg.norm(d, axis=-1) / s, ahead / s,
+                         -aside / s, -end_to_j / s, -start_to_i / s, end @ start.T], axis=-1)  # rule["features"]
+    w = np.asarray(rule["weights"])
+    fused = 1.0 / (1.0 + np.exp(-np.clip(w[0] + features @ w[1:], -50, 50)))
+    np.fill_diagonal(fused, np.diag(edge_p))  # self-pairs keep the probability
+    return fused
+
+
+def snap(metres: np.ndarray, score: np.ndarray, edges: list[tuple[int, int]]) -> np.ndarray:
+    """The decided edges' ends moved together (postprocessing.edge_decoding.snap)."""
+    out, ends, starts = metres.copy(), {}, {}
+    for i, j in edges:
+        target = (score[i] * metres[i, 2] + score[j] * metres[j, 0]) / (score[i] + score[j])
+        ends.setdefault(i, []).append(target)
+        starts.setdefault(j, []).append(target)
+    for i, targets in ends.items():
+        out[i, 2] = np.mean(targets, axis=0)
+    for j, targets in starts.items():
+        out[j, 0] = np.mean(targets, axis=0)
+    return out
+
+
 def decide(control_points: np.ndarray, existence_logits: np.ndarray, edge_logits: np.ndarray, post: dict) -> dict:
     """The aggregator's outputs for one sample -> the decided graph's lanes and edges (contract: postprocessing)."""
     logits = existence_logits.astype(np.float64)
@@ -81,11 +129,16 @@ def decide(control_points: np.ndarray, existence_logits: np.ndarray, edge_logits
     (x0, x1), (z0, z1) = post["control_points"]["x_range_m"], post["control_points"]["z_range_m"]
     metres = np.stack([x0 + cp[..., 0] * (x1 - x0), z1 - cp[..., 1] * (z1 - z0)], axis=-1)  # (Q, 3, 2)
     edge_p = 1.0 / (1.0 + np.exp(-edge_logits.astype(np.float64)))  # sigmoid; [i, j]: end of i -> start of j
+    rule = post.get("edge_decoding", {"rule": "probability", "snap_ends": False})
+    edge_s = edge_scores(metres, score, edge_p, rule)
     lane_rule, edge_rule = post["decision"]["lane"], post["decision"]["edge"]
     kept = [q for q in range(len(score)) if KEEP[lane_rule["keep"]](score[q], lane_rule["threshold"])]
-    edges = [[a, b, float(edge_p[i, j])] for a, i in enumerate(kept) for b, j in enumerate(kept)
-             if (a != b or edge_rule["self_loops"]) and KEEP[edge_rule["keep"]](edge_p[i, j], edge_rule["threshold"])]
-    return {"lanes": [{"control_points": metres[q].tolist(), "score": float(score[q])} for q in kept], "edges": edges}
+    pairs = [(a, b, i, j) for a, i in enumerate(kept) for b, j in enumerate(kept)
+             if (a != b or edge_rule["self_loops"]) and KEEP[edge_rule["keep"]](edge_s[i, j], edge_rule["threshold"])]
+    if rule["snap_ends"]:
+        metres = snap(metres, score, [(i, j) for _, _, i, j in pairs if i != j])
+    return {"lanes": [{"control_points": metres[q].tolist(), "score": float(score[q])} for q in kept],
+            "edges": [[a, b, float(edge_s[i, j])] for a, b, i, j in pairs]}
 
 
 def main() -> None:

@@ -215,6 +215,13 @@ def _print_metrics(result: dict) -> None:
         e = result["edges"]
         print(f"{'C-F (edges)':>15}: {100 * e['C-F']:6.2f} %  (edge precision {100 * e['C-P']:.2f} %, edge recall "
               f"{100 * e['C-R']:.2f} %: {int(e['tp'])} of {int(e['tp'] + e['fn'])} ground-truth edges found)")
+        if "AP" in e:  # over every scored pair, no threshold; the ceiling: these centerlines, a perfect edge decision
+            print(f"{'edge AP':>15}: {100 * e['AP']:6.2f} %  (ceiling of these centerlines: C-F (edges) "
+                  f"{100 * e['ceiling']['C-F']:.2f} %, edge recall {100 * e['ceiling']['C-R']:.2f} %)")
+    if "by_distance" in result:
+        print(f"{'by distance':>15}: " + ", ".join(
+            f"{band}: M-F {100 * b['M-F']:.1f} %, C-F (edges) {100 * b['C-F (edges)']:.1f} %, edge recall "
+            f"{100 * b['edge recall']:.1f} %" for band, b in result["by_distance"].items()))
     if "sequence_mean" in result:
         m = result["sequence_mean"]
         print(f"{'per sequence':>15}: M-F {100 * m['M-F']:.2f} %, Detect {100 * m['Detect']:.2f} %, C-F "
@@ -236,7 +243,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     result = evaluate_checkpoint(checkpoint=args.checkpoint, data=args.data, split=args.split, past=args.past,
                                  future=args.future, spacing_s=args.spacing, limit=args.limit,
                                  predictions_out=args.predictions, progress=not args.quiet, method=args.method,
-                                 postmerge_thresholds=thresholds)
+                                 postmerge_thresholds=thresholds, edges=args.edges,
+                                 edge_threshold=args.edge_threshold, snap_ends=args.snap_ends)
     if args.json:
         print(json.dumps(result))
     else:
@@ -258,7 +266,8 @@ def _cmd_predict(args: argparse.Namespace) -> int:
                                       camera=args.camera, out_dir=args.out, past=args.past, future=args.future or 0,
                                       spacing_s=args.spacing, fps=args.fps, time_offset_s=args.time_offset,
                                       overlay=not args.no_overlay, progress=not args.quiet,
-                                      all_queries=args.all_queries, output_format=args.format)
+                                      all_queries=args.all_queries, output_format=args.format, edges=args.edges,
+                                      edge_threshold=args.edge_threshold, snap_ends=args.snap_ends)
         print(f"lanegraph predict: {result['graphs']} lane graphs from {result['frames']} frames in "
               f"{result['predictions']}" + (f", overlay {result['overlay']}" if result["overlay"] else ""),
               file=sys.stderr)
@@ -272,7 +281,8 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     result = run_prediction(checkpoint=args.checkpoint, input_path=args.input, out_dir=args.out, past=args.past,
                             future=args.future, spacing_s=args.spacing, method=args.method, every=args.every,
                             max_pictures=args.max_pictures, split=args.split, progress=not args.quiet,
-                            all_queries=args.all_queries, output_format=args.format)
+                            all_queries=args.all_queries, output_format=args.format, edges=args.edges,
+                            edge_threshold=args.edge_threshold, snap_ends=args.snap_ends)
     print(f"lanegraph predict: {result['samples']} {result['graphs']} lane graphs in {result['predictions']}, {result['pictures']} "
           f"pictures in {args.out}/pictures", file=sys.stderr)
     if result["samples_with_missing_frames"]:
@@ -300,7 +310,8 @@ def _cmd_map(args: argparse.Namespace) -> int:
                          every=args.every, past=args.past, future=args.future, spacing_s=args.spacing,
                          method=args.method, split=args.split, settings=settings, progress=not args.quiet,
                          video=args.video, poses=args.poses, camera=args.camera, fps=args.fps,
-                         time_offset_s=args.time_offset, truth_map=args.truth_map)
+                         time_offset_s=args.time_offset, truth_map=args.truth_map, edges=args.edges,
+                         edge_threshold=args.edge_threshold, snap_ends=args.snap_ends)
     if args.json:
         print(json.dumps(result))
     elif "scores" in result:
@@ -431,10 +442,11 @@ def _bench_map(args: argparse.Namespace) -> dict:
 
     result = bench_drive_maps(args.checkpoint, args.split, args.limit, args.every, args.method, past=args.past,
                               future=args.future, progress=not args.json, cache=args.cache,
-                              settings=FusionSettings(min_support=args.min_support))
+                              settings=FusionSettings(min_support=args.min_support), edges=args.edges)
     if args.markdown:
         command = (f"lanegraph bench map --checkpoint {args.checkpoint} --split {args.split} --every {args.every} "
                    f"--method {args.method}" + (f" --limit {args.limit}" if args.limit else "")
+                   + (f" --edges {args.edges}" if args.edges != "checkpoint" else "")
                    + (f" --past {args.past}" if args.past is not None else "")
                    + (f" --future {args.future}" if args.future is not None else "")
                    + (f" --min-support {args.min_support}" if args.min_support != 3 else "")
@@ -484,6 +496,23 @@ def paper_paths(out: str | None, record: str | None, markdown: str | None, smoke
             markdown or (str(Path(here) / "results.md") if here else "docs/results.md"))
 
 
+def _bench_edges(args: argparse.Namespace) -> dict:
+    from lanegraph.experiments.edge_benchmark import OLD_RULE, run_edge_benchmark
+
+    check_can_create(args.record, folder=True)
+    result = run_edge_benchmark(args.record, args.cache, args.limit, progress=not args.json)
+    if args.json:
+        return result
+    # the headline numbers: each method's test C-F (edges), edge recall and AP under the old rule and the chosen one
+    pct = lambda x: None if x is None else round(100 * x, 2)
+    return {"record": str(Path(args.record) / "edge-decoding.json"), "seconds": result["seconds"],
+            "checkpoints": result["checkpoints"], "test": {
+                label: {rule: {"M-F": pct(t["M-F"]), "C-F (edges)": pct(t["edges"]["C-F"]),
+                               "edge recall": pct(t["edges"]["C-R"]), "edge AP": pct(t["edges"].get("AP"))}
+                        for rule, t in entry["test"].items() if rule in (OLD_RULE, "fused", "fused + snapped")}
+                for label, entry in result["methods"].items()}}
+
+
 def _bench_paper(args: argparse.Namespace) -> dict:
     from lanegraph.experiments.paper_benchmark import run_paper_benchmark
     from lanegraph.experiments.paper_plan import METHODS, PaperSettings
@@ -517,6 +546,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         for key, value in result.items():
             print(f"{key}: {value}")
     return 0
+
+
+def _edge_decoding_arguments(p: argparse.ArgumentParser) -> None:
+    """--edges, --edge-threshold, --snap-ends: how a command scores and decides edges (lanegraph.graph.edge_decoding)."""
+    p.add_argument("--edges", choices=["checkpoint", "head"], default="checkpoint",
+                   help="checkpoint: the edge decoding the checkpoint's metadata names (chosen on validation; without "
+                   "one, the head's probability above 0.4); head: the association head's probability above 0.4, "
+                   "release 0.2's rule (default: %(default)s)")
+    p.add_argument("--edge-threshold", type=FRACTION, help="decide edges above this score instead of the decoding's")
+    p.add_argument("--snap-ends", action=argparse.BooleanOptionalAction, default=None,
+                   help="move the two ends of every decided edge together (default: the decoding's setting)")
 
 
 def _video_input_arguments(p: argparse.ArgumentParser) -> None:
@@ -605,6 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="postmerge: minimum cosine between lane directions (default: %(default)s)")
     ev.add_argument("--pm-distance", type=POSITIVE, default=pm.distance_m,
                     help="postmerge: metres within which points count as shared (default: %(default)s)")
+    _edge_decoding_arguments(ev)
     ev.add_argument("--json", action="store_true")
     ev.add_argument("--quiet", action="store_true")
     ev.set_defaults(func=_cmd_eval)
@@ -613,7 +654,7 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Predict the lane graph of frames of INPUT: a dataset folder (docs/design.md §4.2), one "
                         "sequence folder, an image folder with camera.json and poses.jsonl (lines {\"image\", "
                         "\"timestamp_s\", \"world_from_ego\"}), or synthetic:<split>. Writes OUT/predictions.jsonl (the decided "
-                        "graph of each frame: lanes with existence > 0.3, edges > 0.4, with the frame's pose "
+                        "graph of each frame: lanes with existence > 0.3, edges above the checkpoint's edge decoding threshold, with the frame's pose "
                         "world_from_cam_ground) and OUT/pictures/*.png (the graph in the camera image beside its BEV plot).")
     pr.add_argument("--checkpoint", required=True, help="checkpoint (NAME.json / NAME.safetensors)")
     pr.add_argument("--input", help="dataset, sequence or image folder, or synthetic:<split>")
@@ -634,6 +675,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="jsonl: lane graphs in each frame's BEV (docs/design.md §4.1); geojson: OUT/predictions.geojson, "
                     "every lane in the poses' world frame (metres) with its score and successors (default: %(default)s)")
     pr.add_argument("--max-pictures", type=NON_NEGATIVE, default=50, help="pictures at most, spread over the frames (default: %(default)s)")
+    _edge_decoding_arguments(pr)
     pr.add_argument("--json", action="store_true")
     pr.add_argument("--quiet", action="store_true")
     pr.set_defaults(func=_cmd_predict)
@@ -663,6 +705,7 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--truth-map", metavar="GEOJSON",
                     help="score against this true map (world frame, map.geojson's format) instead of the drive's own "
                          "(synthetic drives and sequences written by synth carry theirs)")
+    _edge_decoding_arguments(mp)
     mp.add_argument("--json", action="store_true")
     mp.add_argument("--quiet", action="store_true")
     mp.set_defaults(func=_cmd_map)
@@ -749,6 +792,18 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--cache", metavar="DIR", help="keep each drive's predicted graphs here; a rerun with the same "
                    "settings reads them instead of predicting (resumes; compares fusion settings on the same graphs)")
     b.add_argument("--markdown", metavar="FILE", help="also write the table as Markdown")
+    b.add_argument("--edges", choices=["checkpoint", "head"], default="checkpoint",
+                   help="checkpoint: each frame's edges by the checkpoint's edge decoding; head: the association "
+                   "head's probability above 0.4, release 0.2's rule (default: %(default)s)")
+
+    b = mode("edges", _bench_edges, "the edge decoding of the paper benchmark's kept checkpoints: chosen on "
+             "synthetic:val per method, scored on synthetic:test against the head's probability (no training; "
+             "writes the decodings into the checkpoints' metadata)")
+    b.add_argument("--record", default="results/paper", help="bench paper's record (default: %(default)s)")
+    b.add_argument("--cache", default="runs/edge-decoding", metavar="DIR",
+                   help="every query's predictions of val and test, one file a method and split, made once "
+                   "(default: %(default)s)")
+    b.add_argument("--limit", type=COUNT, help="only the first N sequences of each split")
 
     b = mode("postmerge", _bench_postmerge, "choose PostMerge's thresholds on validation predictions of a "
              "single-frame model")

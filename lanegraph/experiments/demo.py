@@ -30,6 +30,7 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
     from lanegraph.atomic_files import atomic_write_text
     from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
     from lanegraph.data.synthetic_splits import LazySyntheticSequence
+    from lanegraph.graph.edge_decoding import EdgeDecoding
     from lanegraph.graph.files import write_lane_graphs
     from lanegraph.graph.world_frame import with_pose
     from lanegraph.inference.predict import decide, predict_dataset
@@ -45,6 +46,7 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
                          "pass --checkpoint for another)")
     model, config, meta = load_model(checkpoint)
     model.eval()
+    decoding = EdgeDecoding.of_checkpoint(meta, source=str(checkpoint))
     d = config.data
     clip = LazySyntheticSequence(seed, SynthConfig(duration_s=duration_s))
     ds = LaneGraphDataset([clip], FrameSampling(d.past, d.future, spacing_s=d.eval_spacing_s))
@@ -52,7 +54,7 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
     pictures = out / "pictures"
     pictures.mkdir(parents=True, exist_ok=True)
     preds, truths, drawn = [], [], []
-    for i, pred in enumerate(predict_dataset(model, ds, progress=progress, desc="demo")):
+    for i, pred in enumerate(predict_dataset(model, ds, progress=progress, desc="demo", decoding=decoding)):
         graph, truth = pred.graph, pred.sample.truth()
         preds.append(graph)
         truths.append(truth)
@@ -60,9 +62,9 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
         title = f"t = {clip.frames[ds.index[i][1]].timestamp_s:.1f} s"
         write_picture(pic, prediction_picture(pred.sample.reference_image(), clip.camera, graph, truth, title))
         drawn.append(pic)
-    metrics = score_graphs(truths, preds)
+    metrics = score_graphs(truths, preds, decoding.exist_threshold, decoding.edge_threshold)
     # What predict writes: each frame's decided graph with its pose (the metrics above score every query).
-    decided = [with_pose(decide(g), clip.frames[pos].world_from_ego, clip.camera.ego_from_cam, clip.frames[pos].timestamp_s)
+    decided = [with_pose(decide(g, decoding), clip.frames[pos].world_from_ego, clip.camera.ego_from_cam, clip.frames[pos].timestamp_s)
                for g, (_, pos) in zip(preds, ds.index)]
     write_lane_graphs(out / "predictions.jsonl", decided)
     write_lane_graphs(out / "ground_truth.jsonl", truths)

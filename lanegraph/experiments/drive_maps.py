@@ -33,15 +33,17 @@ SCORES = (("GEO-F 1 m", lambda s: s["GEO"]["1m"]["F"]), ("GEO-F 2 m", lambda s: 
 def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = None, every: int = 5,
                      method: str = "model", past: int | None = None, future: int | None = None,
                      spacing_s: float | None = None, progress: bool = True, cache: str | Path | None = None,
-                     settings=None) -> dict:
+                     settings=None, edges: str = "checkpoint") -> dict:
     """Fused and union maps of every sequence of ``synthetic:<split>`` (the first ``limit``); returns per-sequence
     scores, their means over sequences, and the time split between predicting and fusing. ``settings``: the
-    fusion's (:class:`~lanegraph.graph.lane_map.FusionSettings`, its defaults when None)."""
+    fusion's (:class:`~lanegraph.graph.lane_map.FusionSettings`, its defaults when None). Each frame's edges are
+    decided by the checkpoint's edge decoding (``edges`` "checkpoint"; "head": the head's probability at 0.4)."""
     from tqdm import tqdm
 
     from lanegraph.data.synthetic_splits import benchmark_sequences
     from lanegraph.geometry.bev_grid import TARGET_GRID
     from lanegraph.graph.clipping import view_region
+    from lanegraph.graph.edge_decoding import resolve_decoding
     from lanegraph.graph.lane_map import FusionSettings, fuse_drive, union_of_frames
     from lanegraph.graph.seen_area import seen_area
     from lanegraph.graph.world_frame import graph_pose
@@ -56,7 +58,8 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
     seqs = benchmark_sequences(split, limit)
     if not seqs:
         raise InputError(f"synthetic:{split}: no sequence (--limit {limit})")
-    model, config, _ = load_model(checkpoint)
+    model, config, metadata = load_model(checkpoint)
+    decoding = resolve_decoding(metadata, method, edges, source=str(checkpoint))
     d = config.data
     past, future = frame_window(d.past, d.future, past, future, method)
     spacing = d.eval_spacing_s if spacing_s is None else spacing_s
@@ -64,12 +67,12 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
     settings = FusionSettings() if settings is None else settings
     stability = StabilityCounters()  # how steady the per-frame graphs are, consecutive predicted frames
     made_by = {"checkpoint": str(checkpoint), "method": method, "every": every,
-               "window": {"past": past, "future": future, "spacing_s": spacing}}
+               "window": {"past": past, "future": future, "spacing_s": spacing}, "edge_decoding": decoding.to_dict()}
     for seq in tqdm(seqs, desc="bench map", disable=not progress):
         graphs, seconds = _cached_graphs(cache, seq.name, made_by)
         if graphs is None:
             t0 = time.perf_counter()
-            graphs = list(drive_graphs(model, seq, past, future, spacing, every, method))
+            graphs = list(drive_graphs(model, seq, past, future, spacing, every, method, decoding=decoding))
             seconds = time.perf_counter() - t0
             _keep_graphs(cache, seq.name, made_by, graphs, seconds)
         t1 = time.perf_counter()
@@ -87,6 +90,7 @@ def bench_drive_maps(checkpoint: str, split: str = "test", limit: int | None = N
              for kind in ("fused", "union")}
     return {"checkpoint": checkpoint, "split": split, "sequences": len(per), "every": every, "method": method,
             "window": {"past": past, "future": future, "spacing_s": spacing}, "settings": settings.__dict__,
+            "edge_decoding": decoding.to_dict(),
             "mean_over_sequences": means, "stability": stability.summary(),
             "predict_s": round(predict_s, 2), "fusion_s": round(fuse_s, 3),
             "fusion_over_predict": fuse_s / predict_s if predict_s else 0.0, "per_sequence": per}

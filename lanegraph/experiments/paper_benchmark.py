@@ -49,6 +49,7 @@ from pathlib import Path
 from lanegraph.atomic_files import atomic_write_text
 from lanegraph.data.dataset import cached_sequences
 from lanegraph.errors import InputError
+from lanegraph.experiments.edge_benchmark import RECORD_FILE as EDGE_DECODING_RECORD
 from lanegraph.experiments.paper_claims import sequence_m_f
 from lanegraph.experiments.paper_plan import (
     METHODS,
@@ -526,6 +527,8 @@ def run_paper_benchmark(out_dir: str | Path = "runs/paper", doc: str | Path = "d
               "shipped_now": _shipped_now(trained),
               "plateau_check": plateau, "road_kinds": kinds, "val_road_kinds": val_kinds, "failure_cases": failures, "edge_outcomes": edges,
               "postmerge_extensions": extensions,
+              # lanegraph bench edges' record (the edge decoding of the kept checkpoints), where it has run
+              "edge_decoding": _read_stage(record, EDGE_DECODING_RECORD, None),
               "future_frames": {FUTURE_FRAMES[name][0]: f for name, f in future.items() if f is not None},
               "pending": pending}
     result["out_dir"] = str(record)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lanegraph.experiments.edge_benchmark import edge_decoding_lines
 from lanegraph.experiments.paper_claims import (
     EDGES,
     SEQ_MEAN,
@@ -642,6 +643,7 @@ def results_markdown(result: dict, command: str, plot: Path) -> str:
     lines += stability_lines(evals)
     lines += failure_case_lines(result.get("failure_cases"))
     lines += edge_outcome_lines(result.get("edge_outcomes"))
+    lines += edge_decoding_lines(result.get("edge_decoding"))
     lines += postmerge_extension_lines(result.get("postmerge_extensions"))
     lines += future_frame_lines(result.get("future_frames"), evals)
     lines += training_ablation_lines(evals, result["trained"])

@@ -27,17 +27,22 @@ OUTPUTS = [MAP_PICTURE, MAP_OSM, MAP_GEOJSON, MAP_SUMMARY]  # the summary last: 
 
 
 def drive_graphs(model, seq, past: int, future: int, spacing_s: float, every: int = 1, method: str = "model",
-                 progress: bool = False) -> Iterator[LaneGraph]:
-    """The decided graph of every ``every``-th frame of ``seq``, with its pose, in time order."""
+                 progress: bool = False, decoding=None) -> Iterator[LaneGraph]:
+    """The decided graph of every ``every``-th frame of ``seq``, with its pose, in time order; edges scored
+    and decided by ``decoding`` (:class:`~lanegraph.graph.edge_decoding.EdgeDecoding`, default: the head's
+    probability at 0.4)."""
+    from lanegraph.graph.edge_decoding import EdgeDecoding
     from lanegraph.data.dataset import FrameSampling, LaneGraphDataset
     from lanegraph.graph.world_frame import with_pose
     from lanegraph.inference.predict import decide, predict_dataset
 
     positions = list(range(0, len(seq.frames), every))
     ds = LaneGraphDataset([seq], FrameSampling(past, future, spacing_s=spacing_s), positions=[positions])
-    for i, pred in enumerate(predict_dataset(model, ds, method, progress=progress, desc=f"map {seq.name}")):
+    decoding = EdgeDecoding() if decoding is None else decoding
+    for i, pred in enumerate(predict_dataset(model, ds, method, progress=progress, desc=f"map {seq.name}",
+                                             decoding=decoding)):
         frame = seq.frames[positions[i]]
-        yield with_pose(decide(pred.graph), frame.world_from_ego, seq.camera.ego_from_cam, frame.timestamp_s)
+        yield with_pose(decide(pred.graph, decoding), frame.world_from_ego, seq.camera.ego_from_cam, frame.timestamp_s)
 
 
 def true_map(seq, area, truth: list[WorldLane] | None = None) -> list[WorldLane] | None:
@@ -69,7 +74,8 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
                 method: str = "model", split: str | None = None, settings: FusionSettings = FusionSettings(),
                 progress: bool = True, video: str | Path | None = None, poses: str | Path | None = None,
                 camera: str | Path | None = None, fps: float | None = None, time_offset_s: float = 0.0,
-                truth_map: str | Path | None = None) -> dict:
+                truth_map: str | Path | None = None, edges: str = "checkpoint", edge_threshold: float | None = None,
+                snap_ends: bool | None = None) -> dict:
     """``lanegraph map``: one drive's fused lane map in ``out_dir`` (see the module's text); returns the summary.
 
     The drive is ``input_path`` (a dataset, sequence or image folder, or ``synthetic:<split>``; one
@@ -78,11 +84,13 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
     writer, no mix of two runs): everything is written in a staging folder and moved into place at the
     end, the summary last. ``truth_map``: a map GeoJSON in the poses' world frame
     (:mod:`lanegraph.graph.map_files`, the format ``map.geojson`` has) to score against instead of the
-    sequence's own true map; read before anything runs.
+    sequence's own true map; read before anything runs. Each frame's edges are decided by the checkpoint's
+    edge decoding (``edges``, ``edge_threshold``, ``snap_ends``: as ``lanegraph eval``'s).
     """
     from lanegraph.atomic_files import atomic_write_text, check_can_create, move_into_place, staging_folder
     from lanegraph.geometry.bev_grid import TARGET_GRID
     from lanegraph.graph.clipping import view_region
+    from lanegraph.graph.edge_decoding import resolve_decoding
     from lanegraph.graph.seen_area import seen_area
     from lanegraph.graph.lanelet2_export import write_lanelet2_osm
     from lanegraph.graph.map_files import read_map_geojson, write_map_geojson
@@ -101,20 +109,21 @@ def run_mapping(checkpoint: str | Path, input_path: str | Path | None, out_dir: 
         raise InputError(f"{out}: holds a map already (map.json / map.geojson); give an empty or new --out")
     check_can_create(out, folder=True)
     given_truth = read_map_geojson(truth_map) if truth_map is not None else None
-    model, config, _ = load_model(checkpoint)
+    model, config, metadata = load_model(checkpoint)
+    decoding = resolve_decoding(metadata, method, edges, edge_threshold, snap_ends, str(checkpoint))
     d = config.data
     past, future = frame_window(d.past, d.future, past, future, method)
     spacing = d.eval_spacing_s if spacing_s is None else spacing_s
     if video is not None:
         name, camera_used, graphs_of_drive, seq = _video_drive(model, checkpoint, video, poses, camera, fps, time_offset_s,
-                                                               past, spacing, every, progress)
+                                                               past, spacing, every, progress, decoding)
         future = 0  # streamed causally
     else:
         if input_path is None:
             raise InputError("give --input (a dataset, sequence or image folder) or --video with --poses and --camera")
         seq = _one_sequence(input_path, split, sequence)
         name, camera_used = seq.name, seq.camera
-        graphs_of_drive = drive_graphs(model, seq, past, future, spacing, every, method, progress)
+        graphs_of_drive = drive_graphs(model, seq, past, future, spacing, every, method, progress, decoding)
 
     t0 = time.perf_counter()
     fuse_s = 0.0
@@ -186,7 +195,7 @@ def _one_sequence(input_path, split: str | None, sequence: str | None):
 
 
 def _video_drive(model, checkpoint, video, poses, camera, fps, time_offset_s: float, past: int, spacing: float,
-                 every: int, progress: bool):
+                 every: int, progress: bool, decoding=None):
     """(name, camera, posed decided graphs, None) of a video with poses, streamed causally like ``predict --video``."""
     from tqdm import tqdm
 
@@ -211,7 +220,8 @@ def _video_drive(model, checkpoint, video, poses, camera, fps, time_offset_s: fl
                                                                   total=source.frame_count, disable=not progress))
                       if k % every == 0)
             for graph, _ in stream_video_graphs(stream, frames, undistort, track, time_offset_s, Path(video).stem,
-                                                video_label=str(video), camera_label=str(camera)):
+                                                video_label=str(video), camera_label=str(camera),
+                                                decoding=decoding):
                 yield graph
 
     return Path(video).stem, undistort.camera, graphs(), None

@@ -73,20 +73,23 @@ def _example_inputs(model, frames: int):
     return (image, K, pose), (bev.repeat(frames, 1, 1, 1), mask.repeat(frames, 1, 1, 1), rel)
 
 
-def _decision_rule() -> dict:
-    """How :meth:`LaneGraph.decided` decides, read off the method itself: its default thresholds, and
-    whether a score equal to a threshold is kept and a self-loop survives (probed on tiny graphs), so
+def _decision_rule(decoding=None) -> dict:
+    """How :meth:`LaneGraph.decided` decides at ``decoding``'s thresholds (the checkpoint's edge decoding;
+    default: the head's probability at 0.4),
+    and whether a score equal to a threshold is kept and a self-loop survives (probed on tiny graphs), so
     the metadata follows the code if either changes."""
+    from lanegraph.graph.edge_decoding import EdgeDecoding
     from lanegraph.graph.lane_graph import LaneGraph
 
-    defaults = inspect.signature(LaneGraph.decided).parameters
-    lane_t, edge_t = defaults["exist_thresh"].default, defaults["edge_thresh"].default
-    lane_at_t = LaneGraph(np.zeros((1, 3, 2)), np.array([lane_t])).decided()
-    edges = LaneGraph(np.zeros((2, 3, 2)), np.ones(2), np.array([[0, 1], [0, 0]]), np.array([edge_t, 1.0])).decided()
+    decoding = EdgeDecoding() if decoding is None else decoding
+    lane_t, edge_t = decoding.exist_threshold, decoding.edge_threshold
+    lane_at_t = LaneGraph(np.zeros((1, 3, 2)), np.array([lane_t])).decided(lane_t, edge_t)
+    edges = LaneGraph(np.zeros((2, 3, 2)), np.ones(2), np.array([[0, 1], [0, 0]]),
+                      np.array([edge_t, 1.0])).decided(lane_t, edge_t)
     kept = {tuple(e) for e in edges.edges.tolist()}
     return {
         "lane": {"score": "existence probability", "keep": ">=" if len(lane_at_t) else ">", "threshold": lane_t},
-        "edge": {"score": "edge probability", "keep": ">=" if (0, 1) in kept else ">", "threshold": edge_t,
+        "edge": {"score": "edge score (postprocessing.edge_decoding)", "keep": ">=" if (0, 1) in kept else ">", "threshold": edge_t,
                  "self_loops": (0, 0) in kept, "among": "the kept lanes only, renumbered 0, 1, ... in query order"},
     }
 
@@ -96,12 +99,39 @@ def _io(names: list[str], tensors, meanings: dict[str, str]) -> list[dict]:
             for n, t in zip(names, tensors)]
 
 
-def onnx_contract(model, config, frames: int, files: dict[str, Path], examples) -> dict:
+def _edge_decoding_rule(decoding) -> dict:
+    """The checkpoint's edge decoding as a runtime without lanegraph applies it (docs/onnx.md, section 4)."""
+    from lanegraph.graph.edge_decoding import CURVE_SAMPLES, FEATURES, GAP_SCALE_M
+
+    rule = {"rule": decoding.rule, "chosen_on": decoding.chosen_on, "snap_ends": decoding.snap_ends}
+    if decoding.rule == "probability":
+        return rule | {"score": "the edge probability itself"}
+    return rule | {
+        "score": "for i != j: sigmoid(weights[0] + sum_k weights[k + 1] * features[k]); self-pairs keep the probability",
+        "weights": list(decoding.weights), "features": list(FEATURES), "gap_scale_m": GAP_SCALE_M,
+        "curve_samples": CURVE_SAMPLES,
+        "definitions": {
+            "p_ij": "the edge probability (sigmoid of edge_logits[i, j]); p_ji the reverse pair's",
+            "e_i": "lane i's existence probability", "logit": "log(p / (1 - p)), p clipped to [1e-6, 1 - 1e-6]",
+            "s": "gap_scale_m", "d": "P0 of lane j - P2 of lane i, metres", "gap": "|d|",
+            "ahead": "d . u, u = lane i's unit end tangent", "aside": "|d x u| (2-D cross product)",
+            "end_i to curve j": "distance from P2 of lane i to the nearest of lane j's curve_samples points "
+                                "(t = k / (curve_samples - 1))",
+            "start_j to curve i": "distance from P0 of lane j to the nearest of lane i's curve_samples points",
+            "cos heading": "u . v, v = lane j's unit start tangent",
+            "tangents": "end P2 - P1, start P1 - P0; the chord P2 - P0 where one is zero; normalised"},
+        "snap": "with snap_ends: for every decided edge i -> j the end of i and the start of j move to their mean "
+                "weighted by e_i, e_j; an end with several decided edges to the mean of its targets"}
+
+
+def onnx_contract(model, config, frames: int, files: dict[str, Path], examples, decoding=None) -> dict:
     """The JSON contract stored in both files: everything a runtime without lanegraph needs to feed the
     graphs and decode their outputs into a decided lane graph (docs/onnx.md). Shapes and dtypes are the
     traced examples' (``examples`` = the two graphs' (inputs, outputs)); constants come from the code
-    the torch path runs (encoder normalisation, decoding grid, LaneGraph.decided)."""
+    the torch path runs (encoder normalisation, decoding grid, LaneGraph.decided) and the checkpoint's edge
+    ``decoding`` (:class:`~lanegraph.graph.edge_decoding.EdgeDecoding`; default: the head's probability)."""
     import lanegraph
+    from lanegraph.graph.edge_decoding import EdgeDecoding
     from lanegraph.models.decoding import outputs_to_lane_graphs
 
     width, height = model.image_size
@@ -180,7 +210,8 @@ def onnx_contract(model, config, frames: int, files: dict[str, Path], examples) 
                                "z_m": "z_max - y_n * (z_max - z_min)", "x_range_m": [x0, x1], "z_range_m": [z0, z1],
                                "frame": "the reference frame's cam-ground BEV (x right, z forward), metres"},
             "edges": {"output": "edge_logits", "activation": "sigmoid", "pairs": "every ordered pair (i, j), row-major"},
-            "decision": _decision_rule(),
+            "edge_decoding": _edge_decoding_rule(decoding or EdgeDecoding()),
+            "decision": _decision_rule(decoding or EdgeDecoding()),
             "lane_graph": "docs/design.md 4.1: {sample_id, frame: cam_ground, lanes: [{control_points, score}], "
                           "edges: [[i, j, p]]}",
         },
@@ -245,7 +276,7 @@ def export_onnx(checkpoint: str | Path, out: str | Path, frames: int = 3) -> dic
         raise InputError("export needs onnx (pip install 'lanegraph[onnx]')") from None
     if frames < 1:
         raise InputError(f"--frames: expected >= 1, got {frames}")
-    model, config, _ = load_model(checkpoint)
+    model, config, metadata = load_model(checkpoint)
     model.eval()
     if getattr(model, "alignment", None) != "resample":
         raise InputError(f"{checkpoint}: export splits the model into a per-frame encoder and an aggregator, which "
@@ -259,7 +290,10 @@ def export_onnx(checkpoint: str | Path, out: str | Path, frames: int = 3) -> dic
              "aggregator": (AggregationGraph(model), agg_inputs, AGGREGATOR_IO)}
     with torch.no_grad():
         examples = [(inputs, graph(*inputs)) for graph, inputs, _ in parts.values()]
-    contract = onnx_contract(model, config, frames, files, examples)
+    from lanegraph.graph.edge_decoding import EdgeDecoding
+
+    decoding = EdgeDecoding.of_checkpoint(metadata, "model", str(checkpoint))
+    contract = onnx_contract(model, config, frames, files, examples, decoding)
     protos = {}
     for name, (graph, inputs, (in_names, out_names)) in parts.items():
         proto = onnx.load_from_string(_trace_to_onnx(graph, inputs, in_names, out_names))

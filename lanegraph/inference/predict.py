@@ -24,8 +24,11 @@ import torch
 
 from lanegraph.data.batch import Batch, Sample, collate_samples
 from lanegraph.errors import InputError
+from lanegraph.geometry.bev_grid import TARGET_GRID
 from lanegraph.geometry.cam_ground import cam_from_cam_ground
 from lanegraph.geometry.camera import Camera
+from lanegraph.graph.clipping import ConvexRegion, view_region
+from lanegraph.graph.edge_decoding import EdgeDecoding, decode_edges, decided_graph, resolve_decoding
 from lanegraph.graph.lane_graph import LaneGraph
 from lanegraph.graph.postmerge import postmerge
 from lanegraph.graph.postmerge_settings import PostMergeThresholds
@@ -45,9 +48,10 @@ def frame_window(past_default: int, future_default: int, past: int | None, futur
     if method == "postmerge" and past is None and future is None and past_default == future_default == 0:
         return POSTMERGE_WINDOW
     return (past_default if past is None else past), (future_default if future is None else future)
-# The decided graph's thresholds: the metrics' (lanegraph.metrics.stsu), so that scoring a decided file
-# counts the same lanes and edges as scoring the full dump (except self-pairs, which STSU's C-F counts).
-EXIST_THRESHOLD, EDGE_THRESHOLD = 0.3, 0.4
+# The decided graph's thresholds without a checkpoint's own edge decoding: the metrics' (lanegraph.metrics.stsu),
+# so that scoring a decided file counts the same lanes and edges as scoring the full dump (except self-pairs,
+# which STSU's C-F counts). A checkpoint's metadata may name its own (lanegraph.graph.edge_decoding).
+EXIST_THRESHOLD, EDGE_THRESHOLD = EdgeDecoding().exist_threshold, EdgeDecoding().edge_threshold
 
 
 @torch.no_grad()
@@ -60,16 +64,20 @@ def predict_batch(model: torch.nn.Module, batch: Batch) -> list[LaneGraph]:
 @dataclass
 class FramePredictions:
     """Each frame of one sample predicted alone: ``graphs[t]`` in frame t's own cam-ground BEV,
-    ``ref_from_frame[t]`` (4, 4) carrying it into the reference's, ``ref_index`` the reference's place."""
+    ``ref_from_frame[t]`` (4, 4) carrying it into the reference's, ``ref_index`` the reference's place;
+    ``view`` the reference camera's view region in its cam-ground BEV (None: the target area)."""
 
     graphs: list[LaneGraph]
     ref_from_frame: list[np.ndarray]
     ref_index: int
+    view: ConvexRegion | None = None
 
     def merged(self, thresholds: PostMergeThresholds, sample_id: str) -> LaneGraph:
-        """PostMerge of these graphs into the reference frame."""
+        """PostMerge of these graphs into the reference frame, extended lanes clipped to ``view``."""
+        # The view, not the rectangle: the labels are clipped to it, so nothing merged beyond it can match.
+        area = TARGET_GRID if self.view is None else self.view
         graph = postmerge(self.graphs, self.ref_from_frame, self.ref_index, thresholds.prob, thresholds.direction,
-                          thresholds.distance_m)
+                          thresholds.distance_m, area)
         graph.sample_id = sample_id
         return graph
 
@@ -100,7 +108,10 @@ def predict_frames(model: torch.nn.Module, batch: Batch, known: Sequence[LaneGra
             graphs[k] = g
     own = cam_from_own.double().numpy()
     rel = [np.linalg.inv(batch.cam_from_ref_ground[0, f].double().numpy()) @ own for f in frames]
-    return FramePredictions(graphs, rel, frames.index(int(batch.ref[0])))
+    ref = int(batch.ref[0])
+    camera = Camera(batch.K[0, ref].detach().cpu().double().numpy(), int(batch.images.shape[-1]),
+                    int(batch.images.shape[-2]), batch.ego_from_cam[0].detach().cpu().double().numpy())
+    return FramePredictions(graphs, rel, frames.index(ref), view_region(camera, TARGET_GRID))
 
 
 @torch.no_grad()
@@ -127,13 +138,16 @@ class Prediction:
 
 def predict_dataset(model: torch.nn.Module, dataset, method: str = "model",
                     thresholds: PostMergeThresholds = PostMergeThresholds(), device: torch.device | str | None = None,
-                    progress: bool = False, desc: str = "predict") -> Iterator[Prediction]:
+                    progress: bool = False, desc: str = "predict", decoding: EdgeDecoding | None = None
+                    ) -> Iterator[Prediction]:
     """Every sample of ``dataset`` (a :class:`~lanegraph.data.dataset.LaneGraphDataset`) predicted, in order.
 
     ``method`` "model" gives all of a sample's frames to the model; "postmerge" predicts each frame
     alone and merges the graphs with ``thresholds`` (a frame shared by consecutive samples of a
     sequence is predicted once). Samples go through the model one at a time (batch 1: the kernels,
-    and so the numbers, do not depend on what else is in the batch).
+    and so the numbers, do not depend on what else is in the batch). ``decoding`` (e.g. the checkpoint's,
+    :meth:`EdgeDecoding.of_checkpoint`) rescores each graph's edges (after merging, for PostMerge);
+    None leaves the head's probabilities.
     """
     from tqdm import tqdm
 
@@ -147,7 +161,8 @@ def predict_dataset(model: torch.nn.Module, dataset, method: str = "model",
         if device is not None:
             batch = batch.to(device)
         if method == "model":
-            yield Prediction(sample, predict_batch(model, batch)[0])
+            graph = predict_batch(model, batch)[0]
+            yield Prediction(sample, graph if decoding is None else decode_edges(graph, decoding))
             continue
         si = dataset.index[i][0]
         positions = dataset.frame_positions(i)[0]
@@ -155,7 +170,8 @@ def predict_dataset(model: torch.nn.Module, dataset, method: str = "model",
             seen = (si, {})
         frames = predict_frames(model, batch, [seen[1].get(p) for p in positions])
         seen[1].update(zip(positions, frames.graphs))
-        yield Prediction(sample, frames.merged(thresholds, sample.sample_id), frames)
+        merged = frames.merged(thresholds, sample.sample_id)
+        yield Prediction(sample, merged if decoding is None else decode_edges(merged, decoding), frames)
 
 
 def open_prediction_input(path: str | Path, split: str | None = None) -> list:
@@ -243,13 +259,11 @@ def start_clean(out: Path) -> None:
             (out / PICTURES).rmdir()
 
 
-def decide(graph: LaneGraph) -> LaneGraph:
-    """What ``predict`` writes by default: the lanes and edges a user acts on (existence above 0.3, edge
-    probability above 0.4, no self-pairs: :meth:`~lanegraph.graph.lane_graph.LaneGraph.decided` at the
-    metrics' thresholds), the thresholds recorded in the graph (extra key ``decided``)."""
-    kept = graph.decided(EXIST_THRESHOLD, EDGE_THRESHOLD)
-    kept.extras["decided"] = {"exist_above": EXIST_THRESHOLD, "edge_above": EDGE_THRESHOLD}
-    return kept
+def decide(graph: LaneGraph, decoding: EdgeDecoding = EdgeDecoding()) -> LaneGraph:
+    """What ``predict`` writes by default: the lanes and edges a user acts on (existence and edge score above
+    ``decoding``'s thresholds — by default the metrics', 0.3 and 0.4 —, no self-pairs), the thresholds
+    recorded in the graph (extra key ``decided``): :func:`~lanegraph.graph.edge_decoding.decided_graph`."""
+    return decided_graph(graph, decoding)
 
 
 def write_predictions(folder: Path, graphs: list[LaneGraph], output_format: str = "jsonl") -> str:
@@ -271,7 +285,8 @@ def write_predictions(folder: Path, graphs: list[LaneGraph], output_format: str 
 def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str | Path, past: int | None = None,
                    future: int | None = None, spacing_s: float | None = None, method: str = "model",
                    every: int | None = None, max_pictures: int = 50, split: str | None = None,
-                   progress: bool = True, all_queries: bool = False, output_format: str = "jsonl") -> dict:
+                   progress: bool = True, all_queries: bool = False, output_format: str = "jsonl",
+                   edges: str = "checkpoint", edge_threshold: float | None = None, snap_ends: bool | None = None) -> dict:
     """``lanegraph predict``: lane graphs (``predictions.jsonl``) and pictures (``pictures/``) in ``out_dir``.
 
     Each graph is the decided one (:func:`decide`) unless ``all_queries`` (every query and every scored
@@ -280,7 +295,8 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     ``predictions.geojson`` (world coordinates) instead of ``predictions.jsonl``. Frame spacing
     defaults to the checkpoint's evaluation setting. Where the input has labels, the
     predictions are also scored (returned under ``metrics``). An earlier run's outputs in ``out_dir``
-    are removed when this one starts writing (:func:`start_clean`); this run's are written in
+    are removed when this one starts writing (:func:`start_clean`). Edges are scored and decided by the
+    checkpoint's edge decoding (``edges``, ``edge_threshold``, ``snap_ends``: as ``lanegraph eval``'s). This run's are written in
     ``out_dir/.predict.partial`` and moved into place at the end, predictions.jsonl last — a run that
     fails or is killed leaves no predictions.jsonl.
     """
@@ -295,8 +311,9 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
         raise InputError(f"--method: expected model or postmerge, got {method!r}")
     if output_format not in FORMATS:
         raise InputError(f"--format: expected one of {', '.join(FORMATS)}, got {output_format!r}")
-    model, config, _ = load_model(checkpoint)
+    model, config, metadata = load_model(checkpoint)
     model.eval()
+    decoding = resolve_decoding(metadata, method, edges, edge_threshold, snap_ends, str(checkpoint))
     d = config.data
     sampling = FrameSampling(*frame_window(d.past, d.future, past, future, method),
                              spacing_s=d.eval_spacing_s if spacing_s is None else spacing_s)
@@ -315,12 +332,12 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     with staging_folder(out, "predict") as staging:
         if step:  # no pictures asked (--max-pictures 0): no pictures folder
             (staging / PICTURES).mkdir()
-        for i, pred in enumerate(predict_dataset(model, ds, method, progress=progress)):
+        for i, pred in enumerate(predict_dataset(model, ds, method, progress=progress, decoding=decoding)):
             sample, graph = pred.sample, pred.graph
             short += sample.missing > 0  # the model runs on the frames it has
             seq, ref_pos = seqs[ds.index[i][0]], ds.index[i][1]
             frame = seq.frames[ref_pos]
-            preds.append(with_pose(graph if all_queries else decide(graph), frame.world_from_ego,
+            preds.append(with_pose(graph if all_queries else decide(graph, decoding), frame.world_from_ego,
                                    seq.camera.ego_from_cam, frame.timestamp_s))
             truth = None
             if sample.labelled:
@@ -335,7 +352,9 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
     result = {"samples": len(preds), "pictures": written, "predictions": str(out / written_to),
               "frames": {"past": sampling.past, "future": sampling.future, "spacing_s": sampling.spacing_s},
               "method": method, "samples_with_missing_frames": short,
-              "graphs": "all queries" if all_queries else "decided", "format": output_format}
+              "graphs": "all queries" if all_queries else "decided", "format": output_format,
+              "edge_decoding": decoding.to_dict()}
     if truths:
-        result["metrics"] = score_graphs([t for t, _ in truths], [p for _, p in truths])
+        result["metrics"] = score_graphs([t for t, _ in truths], [p for _, p in truths], decoding.exist_threshold,
+                                         decoding.edge_threshold)
     return result

@@ -11,7 +11,9 @@ from lanegraph.errors import InputError
 def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str | Path, camera: str | Path,
                          out_dir: str | Path, past: int | None = None, future: int = 0, spacing_s: float | None = None,
                          fps: float | None = None, time_offset_s: float = 0.0, overlay: bool = True,
-                         progress: bool = True, all_queries: bool = False, output_format: str = "jsonl") -> dict:
+                         progress: bool = True, all_queries: bool = False, output_format: str = "jsonl",
+                         edges: str = "checkpoint", edge_threshold: float | None = None, snap_ends: bool | None = None
+                         ) -> dict:
     """``lanegraph predict --video``: one lane graph per frame (predictions.jsonl) and an overlay video.
 
     Causal by default (``future`` 0: each frame's graph from it and its past frames); with future
@@ -20,7 +22,8 @@ def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str |
     written as ``predict --input`` writes them (:func:`~lanegraph.inference.predict.run_prediction`): an
     earlier run's removed first, this run's staged and moved into place at the end, predictions.jsonl last;
     each graph the decided one unless ``all_queries``, with its frame's pose; ``output_format``
-    "geojson" for predictions.geojson in the poses' world frame.
+    "geojson" for predictions.geojson in the poses' world frame; edges scored and decided by the
+    checkpoint's edge decoding (``edges``, ``edge_threshold``, ``snap_ends``: as ``lanegraph eval``'s).
 
     Frames are timed by the container's presentation timestamps where PyAV reads the video (a
     variable-frame-rate clip meets its poses), else at a constant rate (:func:`~lanegraph.data.video_input.open_video`);
@@ -33,6 +36,7 @@ def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str |
 
     from lanegraph.atomic_files import move_into_place, staging_folder
     from lanegraph.geometry.camera import Undistorter
+    from lanegraph.graph.edge_decoding import resolve_decoding
     from lanegraph.inference.predict import FORMATS, OUTPUTS, OVERLAY, start_clean, write_predictions
     from lanegraph.inference.streaming import StreamingPredictor
     from lanegraph.models.checkpoint import load_model
@@ -41,8 +45,9 @@ def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str |
 
     if output_format not in FORMATS:
         raise InputError(f"--format: expected one of {', '.join(FORMATS)}, got {output_format!r}")
-    model, config, _ = load_model(checkpoint)
+    model, config, metadata = load_model(checkpoint)
     model.eval()
+    decoding = resolve_decoding(metadata, "model", edges, edge_threshold, snap_ends, str(checkpoint))
     recorded = read_camera(camera)
     undistort = Undistorter(recorded)  # maps made once; a camera.json without distortion costs nothing per frame
     cam = undistort.camera  # the model and the overlay see undistorted frames with the same K
@@ -64,7 +69,8 @@ def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str |
                 # total: the container's frame count, so the bar shows an ETA (None where it has none: a count only).
                 frames = tqdm(source, desc="predict video", disable=not progress, unit="frame", total=source.frame_count)
                 for graph, ref_image in stream_video_graphs(stream, frames, undistort, track, time_offset_s,
-                                                            Path(video).stem, all_queries, f"{video}", f"{camera}"):
+                                                            Path(video).stem, all_queries, f"{video}", f"{camera}",
+                                                            decoding):
                     graphs.append(graph)
                     if writer is not None:
                         # OpenCV's drawing: a matplotlib figure per frame cost as much as the model's pass.
@@ -91,12 +97,17 @@ def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str |
 
 
 def stream_video_graphs(stream, frames, undistort, track, time_offset_s: float, name: str, all_queries: bool = False,
-                        video_label: str = "video", camera_label: str = "camera.json"):
+                        video_label: str = "video", camera_label: str = "camera.json", decoding=None):
     """(graph, its reference image) for each output of a :class:`StreamingPredictor` fed ``frames``
     ((t, image) pairs, time order): each graph decided (unless ``all_queries``), posed by ``track`` at its
-    own time (+ ``time_offset_s``) and named ``NAME/<milliseconds>``; frames undistorted first."""
+    own time (+ ``time_offset_s``) and named ``NAME/<milliseconds>``; frames undistorted first; edges
+    scored and decided by ``decoding`` (:class:`~lanegraph.graph.edge_decoding.EdgeDecoding`; default:
+    the head's probability at 0.4)."""
+    from lanegraph.graph.edge_decoding import EdgeDecoding, decode_edges
     from lanegraph.graph.world_frame import with_pose
     from lanegraph.inference.predict import decide
+
+    decoding = EdgeDecoding() if decoding is None else decoding
 
     cam = undistort.camera
     held, held_poses = {}, {}
@@ -112,7 +123,8 @@ def stream_video_graphs(stream, frames, undistort, track, time_offset_s: float, 
             continue
         t_ref = graph.extras["timestamp_s"]
         graph.sample_id = f"{name}/{int(round(t_ref * 1e3)):09d}"
-        graph = with_pose(graph if all_queries else decide(graph), held_poses.pop(round(t_ref, 6), pose),
+        graph = decode_edges(graph, decoding)
+        graph = with_pose(graph if all_queries else decide(graph, decoding), held_poses.pop(round(t_ref, 6), pose),
                           cam.ego_from_cam, t_ref)
         ref_image = held.pop(round(t_ref, 6), image)
         held = {kk: v for kk, v in held.items() if kk > t_ref}

@@ -98,3 +98,51 @@ def test_an_empty_split_and_an_unwritable_predictions_path_are_refused_before_pr
         evaluate.evaluate_checkpoint(tiny_checkpoint, str(tiny_dataset), predictions_out=tmp_path / "file" / "p.jsonl")
     with pytest.raises(InputError, match="--predictions .*p.json: expected a .jsonl file"):
         evaluate.evaluate_checkpoint(tiny_checkpoint, str(tiny_dataset), predictions_out=tmp_path / "p.json")
+
+
+def _with_decoding(tiny_checkpoint, tmp_path, decoding):
+    """A copy of the tiny checkpoint whose metadata names ``decoding`` for the model's own frames."""
+    import shutil
+
+    for suffix in (".json", ".safetensors"):
+        shutil.copy(tiny_checkpoint.with_suffix(suffix), tmp_path / f"ck{suffix}")
+    meta = json.loads((tmp_path / "ck.json").read_text())
+    meta["metadata"]["edge_decoding"] = {"model": decoding.to_dict()}
+    (tmp_path / "ck.json").write_text(json.dumps(meta))
+    return tmp_path / "ck.json"
+
+
+def test_eval_uses_the_checkpoints_edge_decoding_and_head_restores_the_old_rule(tiny_checkpoint, tiny_dataset,
+                                                                                tmp_path, capsys):
+    from lanegraph.graph.edge_decoding import FEATURES, EdgeDecoding
+
+    # Every pair scores σ(−20) ≈ 0: no pair is an edge, where the untrained head links many.
+    nothing = EdgeDecoding("fused", (-20.0,) + (0.0,) * len(FEATURES), 0.5, chosen_on="test")
+    ck = _with_decoding(tiny_checkpoint, tmp_path, nothing)
+    base = ["eval", "--checkpoint", str(ck), "--data", str(tiny_dataset), "--json", "--quiet", "--past", "0",
+            "--future", "0"]
+    code, out, err = _run(capsys, base)
+    assert code == 0, err
+    fused = json.loads(out)
+    assert fused["edge_decoding"]["rule"] == "fused" and fused["edge_decoding"]["edge_threshold"] == 0.5
+    code, out, err = _run(capsys, base + ["--edges", "head"])
+    head = json.loads(out)
+    assert head["edge_decoding"]["rule"] == "probability" and head["edge_decoding"]["edge_threshold"] == 0.4
+    assert fused["edges"]["ranking"]["pairs"] == head["edges"]["ranking"]["pairs"]  # the same lanes and pairs
+    assert fused["edges"]["tp"] + fused["edges"]["fp"] == 0 < head["edges"]["tp"] + head["edges"]["fp"]
+    assert fused["M-F"] == head["M-F"]  # lanes are not touched without snapping
+    code, out, err = _run(capsys, base + ["--edges", "head", "--edge-threshold", "0.3", "--snap-ends"])
+    snapped = json.loads(out)
+    assert snapped["edge_decoding"]["snap_ends"] and snapped["edge_decoding"]["edge_threshold"] == 0.3
+    assert snapped["M-F"] != head["M-F"]  # the decided edges' ends pulled together'
+
+
+def test_a_broken_edge_decoding_is_one_line(tiny_checkpoint, tiny_dataset, tmp_path, capsys):
+    from lanegraph.graph.edge_decoding import EdgeDecoding
+
+    ck = _with_decoding(tiny_checkpoint, tmp_path, EdgeDecoding())
+    meta = json.loads(ck.read_text())
+    meta["metadata"]["edge_decoding"] = {"model": {"rule": "fused", "weights": [1.0]}}
+    ck.write_text(json.dumps(meta))
+    code, out, err = _run(capsys, ["eval", "--checkpoint", str(ck), "--data", str(tiny_dataset), "--quiet"])
+    assert code != 0 and "metadata.edge_decoding.model" in err and "weights" in err and "Traceback" not in err

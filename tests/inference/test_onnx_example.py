@@ -160,6 +160,36 @@ def test_the_examples_decoding_is_lanegraphs(exported_contract):
     assert [tuple(e[:2]) for e in got["edges"]] == [tuple(e) for e in want.edges.tolist()]
 
 
+@pytest.mark.parametrize("snap", [False, True])
+def test_the_examples_fused_edge_decoding_is_lanegraphs(exported_contract, snap):
+    """A fused edge decoding (as bench edges writes into a checkpoint) applied by the example from the contract =
+    lanegraph's decode_edges + decided on the same random outputs, snapped ends included."""
+    from lanegraph.graph.edge_decoding import EdgeDecoding, decode_edges
+    from lanegraph.inference.onnx_export import _decision_rule, _edge_decoding_rule
+    from lanegraph.models.decoding import outputs_to_lane_graphs
+
+    dec = EdgeDecoding("fused", (1.0, 0.8, -0.3, 0.3, 0.2, 0.1, 0.05, 0.1, 0.05, 0.1, 0.5), 0.35, snap_ends=snap)
+    post = exported_contract["postprocessing"] | {"edge_decoding": _edge_decoding_rule(dec),
+                                                  "decision": _decision_rule(dec)}
+    post = json.loads(json.dumps(post))  # as a runtime reads it
+    g = torch.Generator().manual_seed(2)
+    outputs = {"control_points": torch.rand(1, 12, 3, 2, generator=g),
+               "existence_logits": 3 * torch.randn(1, 12, 3, generator=g),
+               "edge_logits": 2 * torch.randn(1, 12, 12, generator=g)}
+    want = decode_edges(outputs_to_lane_graphs(outputs)[0], dec).decided(dec.exist_threshold, dec.edge_threshold)
+    got = _example().decide(*(outputs[k][0].numpy() for k in ("control_points", "existence_logits", "edge_logits")),
+                            post)
+    assert 0 < len(want.edges)
+    # torch's float32 softmax and sigmoid against the example's float64: ~1e-7 apart
+    np.testing.assert_allclose([lane["control_points"] for lane in got["lanes"]], want.control_points, atol=1e-5, rtol=0)
+    assert [tuple(e[:2]) for e in got["edges"]] == [tuple(e) for e in want.edges.tolist()]
+    np.testing.assert_allclose([e[2] for e in got["edges"]], want.edge_scores, atol=1e-6, rtol=0)
+    if snap:  # the ends moved: the decided edges' ends are closer than unsnapped
+        plain = decode_edges(outputs_to_lane_graphs(outputs)[0], dec.but(snap_ends=False)).decided(0.3, 0.35)
+        gap = lambda g: np.mean([np.linalg.norm(g.control_points[i, 2] - g.control_points[j, 0]) for i, j in g.edges])
+        assert gap(want) < 0.9 * gap(plain)
+
+
 @pytest.fixture(scope="module")
 def exported_contract(run):
     from lanegraph.inference.onnx_export import read_contract

@@ -74,7 +74,8 @@ def test_video_graphs_are_decided_and_posed_by_default_and_geojson_on_request(dr
     run_video_prediction(tiny_resample_checkpoint, root / "drive.mp4", root / "poses.csv", root / "camera.json",
                          tmp_path / "dec", past=1, spacing_s=1.0, overlay=False, progress=False)
     graphs = read_lane_graphs(tmp_path / "dec" / "predictions.jsonl")
-    assert graphs and all(g.extras["decided"] == {"exist_above": 0.3, "edge_above": 0.4} for g in graphs)
+    assert graphs and all(g.extras["decided"] == {"exist_above": 0.3, "edge_above": 0.4, "edge_rule": "probability"}
+                          for g in graphs)
     assert all(np.all(g.scores > 0.3) and not np.any(g.edges[:, 0] == g.edges[:, 1]) for g in graphs)
     by_time = {round(f.timestamp_s, 3): f for f in seq.frames}
     for g in graphs:  # the pose of the graph's own frame, interpolated from the pose file
