@@ -101,9 +101,7 @@ def edge_scores(metres: np.ndarray, score: np.ndarray, edge_p: np.ndarray, rule:
                          np.broadcast_to(le[None, :], ahead.shape), -np.linalg.norm(d, axis=-1) / s, ahead / s,
                          -aside / s, -end_to_j / s, -start_to_i / s, end @ start.T], axis=-1)  # rule["features"]
     w = np.asarray(rule["weights"])
-    fused = 1.0 / (1.0 + np.exp(-np.clip(w[0] + features @ w[1:], -50, 50)))
-    np.fill_diagonal(fused, np.diag(edge_p))  # self-pairs keep the probability
-    return fused
+    return 1.0 / (1.0 + np.exp(-np.clip(w[0] + features @ w[1:], -50, 50)))  # self-pairs too
 
 
 def snap(metres: np.ndarray, score: np.ndarray, edges: list[tuple[int, int]]) -> np.ndarray:

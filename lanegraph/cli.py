@@ -500,7 +500,9 @@ def _bench_edges(args: argparse.Namespace) -> dict:
     from lanegraph.experiments.edge_benchmark import OLD_RULE, run_edge_benchmark
 
     check_can_create(args.record, folder=True)
-    result = run_edge_benchmark(args.record, args.cache, args.limit, progress=not args.json)
+    if args.picture:
+        check_can_create(args.picture)
+    result = run_edge_benchmark(args.record, args.cache, args.limit, progress=not args.json, picture=args.picture)
     if args.json:
         return result
     # the headline numbers: each method's test C-F (edges), edge recall and AP under the old rule and the chosen one
@@ -804,6 +806,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="every query's predictions of val and test, one file a method and split, made once "
                    "(default: %(default)s)")
     b.add_argument("--limit", type=COUNT, help="only the first N sequences of each split")
+    b.add_argument("--picture", default="docs/img/edge-decoding.png", metavar="PNG",
+                   help="Ours(3)'s junction frames decided by both rules (default: %(default)s)")
 
     b = mode("postmerge", _bench_postmerge, "choose PostMerge's thresholds on validation predictions of a "
              "single-frame model")

@@ -52,6 +52,7 @@ class Contender:
 CONTENDERS = (Contender("STSU(1)", "stsu", 0, 0), Contender("PostMerge(3)", "stsu", 1, 1, "postmerge"),
               Contender("Ours(3)", "ours", 1, 1), Contender("Ours(1)", "ours", 0, 0, fit=False))
 SPACING_S = 2.0
+PICTURED = "Ours(3)"  # the method whose junction frames the picture shows
 
 
 def _cache_name(c: Contender, split: str) -> str:
@@ -83,10 +84,11 @@ def _summary(m: dict) -> dict:
 
 def run_edge_benchmark(record_dir: str | Path = "results/paper", cache_dir: str | Path = "runs/edge-decoding",
                        limit: int | None = None, contenders: tuple[Contender, ...] = CONTENDERS,
-                       shipped: str | Path | None = None, progress: bool = True) -> dict:
+                       shipped: str | Path | None = None, progress: bool = True,
+                       picture: str | Path | None = None) -> dict:
     """Stages 1–4 of the module docstring; returns the record. ``limit``: the first N sequences of each split
     (tests); ``shipped``: the shipped checkpoint to update when its weights are the record's Ours (default:
-    the package's)."""
+    the package's); ``picture``: where to draw Ours(3)'s junction frames by both rules (:func:`decoding_picture`)."""
     from lanegraph.experiments.edge_decoding_fit import choose_decoding, pair_table
     from lanegraph.experiments.prediction_cache import cached_split, predict_split
 
@@ -133,6 +135,9 @@ def run_edge_benchmark(record_dir: str | Path = "results/paper", cache_dir: str 
                          "fused + snapped": _summary(_score(test, decoding.but(snap_ends=True)))}
         entry["test_eval_s"] = test.eval_s
         out["methods"][c.label] = entry
+        if picture is not None and c.label == PICTURED:
+            out["picture"] = {"file": Path(picture).name, "method": c.label,
+                              "samples": decoding_picture(test, decoding, picture, c.label)}
         if progress:
             t = entry["test"]
             print(f"bench edges: {c.label}: C-F (edges) {100 * t[OLD_RULE]['edges']['C-F']:.2f} -> "
@@ -249,6 +254,12 @@ def edge_decoding_lines(record: dict | None) -> list[str]:
         v, dec = entry["validation"], entry["decoding"]
         lines.append(f"| {label} | " + ", ".join(f"{w:.3f}" for w in dec["weights"]) + f" | {_pct(v['M-F'])} | "
                      f"{_pct(v['M-F snapped'])} | {'on' if dec['snap_ends'] else 'off'} |")
+    if "picture" in record:
+        pic = record["picture"]
+        lines += ["", f"{pic['method']}'s decided graphs on the test frames with the most true edges "
+                  f"({', '.join(pic['samples'])}), by the head's probability (top) and by the fused rule (bottom), over "
+                  "the ground truth (grey); dashed arrows are the decided edges:", "",
+                  f"![edge decoding](img/{pic['file']})"]
     lines += ["", "```bash", "lanegraph bench edges   # the caches of every query: runs/edge-decoding "
               f"(about {record['seconds'] / 3600:.1f} h on this record's machine, 2 cores)", "```"]
     return lines
@@ -258,3 +269,39 @@ def _feature_names() -> list[str]:
     from lanegraph.graph.edge_decoding import FEATURES
 
     return list(FEATURES)
+
+
+def decoding_picture(test, decoding: EdgeDecoding, path: str | Path, label: str, frames: int = 3) -> list[str]:
+    """Side by side, for the ``frames`` test frames (of different sequences) with the most ground-truth edges: the
+    decided graph by the head's probability above 0.4 and by ``decoding``, over the ground truth (grey); written
+    to ``path`` (PNG). Returns the sample ids drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lanegraph.graph.edge_decoding import decide_graph
+    from lanegraph.viz.bev_plot import plot_bev
+
+    order = sorted(range(len(test.truths)), key=lambda k: -len(test.truths[k].edges))
+    picked, seen = [], set()
+    for k in order:
+        seq = test.truths[k].sample_id.rsplit("/", 1)[0]
+        if seq not in seen:
+            picked.append(k)
+            seen.add(seq)
+        if len(picked) == frames:
+            break
+    fig, axes = plt.subplots(2, len(picked), figsize=(4.6 * len(picked), 9.6), dpi=90, squeeze=False)
+    for col, k in enumerate(picked):
+        pred, truth = test.predictions[k], test.truths[k]
+        for row, (name, dec) in enumerate((("head ≥ 0.4", EdgeDecoding()), ("fused", decoding))):
+            graph = decide_graph(pred, dec)
+            n = int((graph.edges[:, 0] != graph.edges[:, 1]).sum()) if len(graph.edges) else 0
+            plot_bev(graph, axes[row, col], reference=truth,
+                     title=f"{label} {truth.sample_id}: {name}, {len(graph)} lanes, {n} edges "
+                           f"({len(truth.edges)} true)")
+    fig.tight_layout()
+    fig.savefig(path, pil_kwargs={"compress_level": 3})
+    plt.close(fig)
+    return [test.truths[k].sample_id for k in picked]

@@ -19,8 +19,10 @@ score_ij = σ(w · [1, features]). A distance d enters as −d / s, so its weigh
 exp(−w d / s) on the odds of an edge, of scale s / w metres. The weights and the decision threshold are chosen on validation
 predictions (:mod:`lanegraph.experiments.edge_decoding_fit`) per method and travel in a checkpoint's
 metadata (``edge_decoding``); ``probability`` is the head's probability as is (release 0.2's rule).
-Self-pairs keep the head's probability under either rule: they join no two lanes (C-F (edges) and a
-decided graph ignore them) and STSU's C-F counts them as it always did.
+The fused rule scores self-pairs (i, i) by the same model: a lane's end is far from its own start, so
+they score low. (They join no two lanes: C-F (edges) and a decided graph ignore them; STSU's C-F counts
+one above the threshold as correct, so keeping the head's probability against a lower fused threshold
+would pay that metric for nothing.)
 
 **End snapping** (optional, after the decision): where a decided edge's end of i and start of j are
 apart, both move to their mean weighted by the lanes' existence (a lane with several decided
@@ -200,14 +202,12 @@ def fused_scores(features: np.ndarray, weights: tuple[float, ...] | np.ndarray) 
 
 
 def decode_edges(graph: LaneGraph, decoding: EdgeDecoding) -> LaneGraph:
-    """``graph`` with every scored pair (i ≠ j) rescored by ``decoding``'s rule (self-pairs keep theirs),
-    and, with ``snap_ends``, the decided edges' ends moved together. Lanes and pairs stay as they are,
+    """``graph`` with every scored pair rescored by ``decoding``'s rule, and, with ``snap_ends``, the decided
+    edges' ends moved together. Lanes and pairs stay as they are,
     so the graph still lists every pair; decide it with :func:`decided_graph`."""
     out = graph
     if decoding.rule == "fused" and len(graph.edges):
-        scores = graph.edge_scores.copy()
-        other = graph.edges[:, 0] != graph.edges[:, 1]
-        scores[other] = fused_scores(pair_features(graph, graph.edges[other]), decoding.weights)
+        scores = fused_scores(pair_features(graph, graph.edges), decoding.weights)
         out = dataclasses.replace(graph, edge_scores=scores, extras=dict(graph.extras))
     if decoding.snap_ends:
         out = snap_ends(out, decoding.exist_threshold, decoding.edge_threshold)
@@ -221,6 +221,12 @@ def decided_graph(graph: LaneGraph, decoding: EdgeDecoding) -> LaneGraph:
     kept.extras["decided"] = {"exist_above": decoding.exist_threshold, "edge_above": decoding.edge_threshold,
                               "edge_rule": decoding.rule}
     return kept
+
+
+def decide_graph(graph: LaneGraph, decoding: EdgeDecoding) -> LaneGraph:
+    """A model's raw graph (every query, every pair with the head's probability) rescored by ``decoding``
+    and decided: :func:`decode_edges` then :func:`decided_graph`, what ``lanegraph predict`` writes."""
+    return decided_graph(decode_edges(graph, decoding), decoding)
 
 
 def snap_ends(graph: LaneGraph, exist_threshold: float, edge_threshold: float) -> LaneGraph:

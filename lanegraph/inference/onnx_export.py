@@ -107,7 +107,7 @@ def _edge_decoding_rule(decoding) -> dict:
     if decoding.rule == "probability":
         return rule | {"score": "the edge probability itself"}
     return rule | {
-        "score": "for i != j: sigmoid(weights[0] + sum_k weights[k + 1] * features[k]); self-pairs keep the probability",
+        "score": "for every pair (i, j), i = j included: sigmoid(weights[0] + sum_k weights[k + 1] * features[k])",
         "weights": list(decoding.weights), "features": list(FEATURES), "gap_scale_m": GAP_SCALE_M,
         "curve_samples": CURVE_SAMPLES,
         "definitions": {

@@ -85,3 +85,16 @@ def test_document_section(record):
 def test_bench_needs_the_record(tmp_path):
     with pytest.raises(InputError, match="keeps no checkpoint"):
         run_edge_benchmark(tmp_path, tmp_path / "cache", progress=False)
+
+
+def test_decoding_picture(tmp_path):
+    from lanegraph.experiments.edge_benchmark import decoding_picture
+    from lanegraph.graph.edge_decoding import FEATURES
+
+    split = _split(np.random.default_rng(3), n=8)
+    split.truths[5] = LaneGraph(split.truths[5].control_points, edges=np.array([[0, 1], [1, 2]]),
+                                sample_id=split.truths[5].sample_id)  # the frame with the most true edges
+    dec = EdgeDecoding("fused", (0.0,) * (len(FEATURES) + 1), 0.3)
+    drawn = decoding_picture(split, dec, tmp_path / "p.png", "Ours(3)", frames=2)
+    assert drawn[0] == split.truths[5].sample_id and len({d.rsplit("/", 1)[0] for d in drawn}) == 2
+    assert (tmp_path / "p.png").stat().st_size > 20_000

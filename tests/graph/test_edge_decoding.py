@@ -6,6 +6,7 @@ from lanegraph.graph.edge_decoding import (
     FEATURES,
     GAP_SCALE_M,
     EdgeDecoding,
+    decide_graph,
     decode_edges,
     decided_graph,
     fused_scores,
@@ -51,7 +52,7 @@ def test_probability_rule_changes_nothing():
     np.testing.assert_array_equal(out.edge_scores, g.edge_scores)
 
 
-def test_fused_rule_prefers_touching_pair_and_keeps_self_pairs():
+def test_fused_rule_prefers_touching_pair_and_scores_self_pairs_alike():
     g = _graph(0.5)
     w = (0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # logit p and the gap kernel
     dec = EdgeDecoding("fused", w, edge_threshold=0.3)
@@ -59,9 +60,10 @@ def test_fused_rule_prefers_touching_pair_and_keeps_self_pairs():
     table = dict(zip(map(tuple, out.edges.tolist()), out.edge_scores))
     assert table[(0, 1)] == pytest.approx(0.5)  # no gap: σ(logit 0.5) = 0.5
     assert table[(0, 2)] < table[(0, 1)]
-    assert table[(0, 0)] == 0.5 and table[(2, 2)] == 0.5  # self-pairs keep the head's probability
+    assert table[(0, 0)] < table[(0, 2)] < table[(0, 1)]  # a lane's end is 10 m from its own start, 8 m from 2's
     decided = decided_graph(out, dec)
     assert decided.edges.tolist() == [[0, 1]]
+    assert decide_graph(g, dec).to_dict() == decided.to_dict()
     assert decided.extras["decided"]["edge_rule"] == "fused"
 
 
