@@ -60,7 +60,8 @@ def run_demo(out_dir: str | Path, checkpoint: str | Path | None = None, seed: in
         truths.append(truth)
         pic = out / "pictures" / f"{pred.sample.sample_id.replace('/', '_')}.png"
         title = f"t = {clip.frames[ds.index[i][1]].timestamp_s:.1f} s"
-        write_picture(pic, prediction_picture(pred.sample.reference_image(), clip.camera, graph, truth, title))
+        write_picture(pic, prediction_picture(pred.sample.reference_image(), clip.camera, graph, truth, title,
+                                              edge_threshold=decoding.edge_threshold))
         drawn.append(pic)
     metrics = score_graphs(truths, preds, decoding.exist_threshold, decoding.edge_threshold)
     # What predict writes: each frame's decided graph with its pose (the metrics above score every query).

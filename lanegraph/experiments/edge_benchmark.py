@@ -193,13 +193,16 @@ def edge_decoding_lines(record: dict | None) -> list[str]:
     methods = record["methods"]
     lines = ["", "## Connections found: the edge decoding chosen on validation (seed 0, no retraining)", "",
              "Each method's edges scored by the fused rule of `lanegraph.graph.edge_decoding` — a logistic model of the "
-             "head's edge probability, both lanes' existence, the gap from the end of lane i to the start of lane j "
-             "(a Gaussian and a Laplacian kernel, metres) and the two ends' heading — fitted on every **validation** "
+             "head's edge probability (of the pair and of its reverse), both lanes' existence, where lane j starts "
+             "seen from the end of lane i (the gap, how far ahead and aside, each end's distance to the other curve: "
+             "kernels in metres) and the two ends' heading — fitted on every **validation** "
              "frame's pairs (`synthetic:val`, 50 sequences) with its edge threshold chosen there by C-F (edges); end "
              "snapping is on where it costs validation M-F at most "
              f"{100 * SNAP_MF_TOLERANCE:.1f} points. Nothing is chosen on test. The decodings are written into the "
              "checkpoints' metadata, so `predict`, `eval`, `map`, `export` and the demo use them; `--edges head` gives "
-             "release 0.2's rule (the head's probability above 0.4), the first row of each method. All 50 test "
+             "release 0.2's rule (the head's probability above 0.4), the first row of each method. STSU's C-F counts a "
+             "lane linked to itself as correct; the fused rule scores such self-pairs low (a lane's end is far from "
+             "its own start), so that column falls where C-F (edges) rises. All 50 test "
              "sequences, every labelled frame, %:", "",
              "| method | edges decided by | threshold | M-F | C-F | C-F (edges) | edge precision | edge recall | edge AP "
              "| ceiling C-F (edges) | ceiling edge recall |", "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -275,7 +278,10 @@ def decoding_picture(test, decoding: EdgeDecoding, path: str | Path, label: str,
     """Side by side, for the ``frames`` test frames (of different sequences) with the most ground-truth edges: the
     decided graph by the head's probability above 0.4 and by ``decoding``, over the ground truth (grey); written
     to ``path`` (PNG). Returns the sample ids drawn."""
+    import dataclasses
+
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -298,9 +304,10 @@ def decoding_picture(test, decoding: EdgeDecoding, path: str | Path, label: str,
         for row, (name, dec) in enumerate((("head ≥ 0.4", EdgeDecoding()), ("fused", decoding))):
             graph = decide_graph(pred, dec)
             n = int((graph.edges[:, 0] != graph.edges[:, 1]).sum()) if len(graph.edges) else 0
-            plot_bev(graph, axes[row, col], reference=truth,
-                     title=f"{label} {truth.sample_id}: {name}, {len(graph)} lanes, {n} edges "
-                           f"({len(truth.edges)} true)")
+            # Every decided edge drawn alike: the two rules' scores are on different scales (plot_bev fades by score).
+            shown = dataclasses.replace(graph, edge_scores=np.ones(len(graph.edges)))
+            plot_bev(shown, axes[row, col], reference=truth,
+                     title=f"{label} {truth.sample_id}\n{name}: {len(graph)} lanes, {n} edges ({len(truth.edges)} true)")
     fig.tight_layout()
     fig.savefig(path, pil_kwargs={"compress_level": 3})
     plt.close(fig)

@@ -344,7 +344,8 @@ def run_prediction(checkpoint: str | Path, input_path: str | Path, out_dir: str 
                 truth = sample.truth()
                 truths.append((truth, graph))
             if step and i % step == 0 and written < max_pictures:
-                picture = prediction_picture(sample.reference_image(), seq.camera, graph, truth, sample.sample_id)
+                picture = prediction_picture(sample.reference_image(), seq.camera, graph, truth, sample.sample_id,
+                                             edge_threshold=decoding.edge_threshold)
                 write_picture(staging / PICTURES / f"{sample.sample_id.replace('/', '_')}.png", picture)
                 written += 1
         written_to = write_predictions(staging, preds, output_format)

@@ -76,6 +76,7 @@ def run_video_prediction(checkpoint: str | Path, video: str | Path, poses: str |
                         # OpenCV's drawing: a matplotlib figure per frame cost as much as the model's pass.
                         t_ref = graph.extras["timestamp_s"]
                         writer.write(prediction_picture(ref_image, cam, graph, title=f"t = {t_ref:.2f} s",
+                                                        edge_threshold=decoding.edge_threshold,
                                                         renderer="opencv"))
                 if writer is not None:
                     writer.close()  # the staging folder, and the video in it, go if anything above failed

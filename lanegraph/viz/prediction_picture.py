@@ -22,15 +22,17 @@ SHOW_EXIST, SHOW_EDGE = 0.3, 0.4
 
 
 def prediction_picture(image: np.ndarray, camera: Camera, graph: LaneGraph, truth: LaneGraph | None = None,
-                       title: str = "", renderer: str = "matplotlib") -> np.ndarray:
-    """The camera image with the decided graph projected (left) beside its BEV plot (right), RGB uint8.
+                       title: str = "", renderer: str = "matplotlib", edge_threshold: float = SHOW_EDGE) -> np.ndarray:
+    """The camera image with the decided graph projected (left) beside its BEV plot (right), RGB uint8:
+    lanes above 0.3, edges above ``edge_threshold`` (the graph's edge decoding's, where its scores are
+    that decoding's: :mod:`lanegraph.graph.edge_decoding`).
 
     ``truth`` (when known) is drawn in grey under the BEV plot. ``renderer`` "matplotlib" (stills:
     :func:`~lanegraph.viz.bev_plot.plot_bev`, a few hundred ms) or "opencv" (video frames: the same
     content drawn by :class:`OverlayFrameDrawer`, a few ms; its background is made once per camera).
     """
     if renderer == "opencv":
-        return _overlay_drawer(camera)(image, graph, truth, title)
+        return _overlay_drawer(camera)(image, graph, truth, title, edge_threshold)
     if renderer != "matplotlib":
         raise ValueError(f"renderer: expected matplotlib or opencv, got {renderer!r}")
     import matplotlib
@@ -42,7 +44,7 @@ def prediction_picture(image: np.ndarray, camera: Camera, graph: LaneGraph, trut
     from lanegraph.viz.bev_plot import plot_bev
     from lanegraph.viz.image_overlay import draw_lane_graph
 
-    shown = graph.decided(SHOW_EXIST, SHOW_EDGE)
+    shown = graph.decided(SHOW_EXIST, edge_threshold)
     overlay = draw_lane_graph(image, shown, camera, thickness=max(2, camera.width // 300))
     fig, ax = plt.subplots(figsize=(4.6, 4.9), dpi=100)
     n_edges = len(shown.edges)
@@ -204,15 +206,16 @@ class OverlayFrameDrawer:
             canvas[top:top + turned.shape[0], x_at:x_at + turned.shape[1]], turned)
         return canvas
 
-    def __call__(self, image: np.ndarray, graph: LaneGraph, truth: LaneGraph | None = None, title: str = "") -> np.ndarray:
-        """The frame (height, width, 3) uint8 RGB of ``graph`` on ``image`` (the camera's size, RGB);
-        ``truth`` drawn thick and light grey under the BEV lanes."""
+    def __call__(self, image: np.ndarray, graph: LaneGraph, truth: LaneGraph | None = None, title: str = "",
+                 edge_threshold: float = SHOW_EDGE) -> np.ndarray:
+        """The frame (height, width, 3) uint8 RGB of ``graph`` on ``image`` (the camera's size, RGB), edges above
+        ``edge_threshold``; ``truth`` drawn thick and light grey under the BEV lanes."""
         import cv2
 
         from lanegraph.viz.bev_plot import lane_colors
         from lanegraph.viz.image_overlay import _SHIFT, draw_lane_graph
 
-        shown = graph.decided(SHOW_EXIST, SHOW_EDGE)
+        shown = graph.decided(SHOW_EXIST, edge_threshold)
         left = draw_lane_graph(image, shown, self.camera, thickness=max(2, self.camera.width // 300))
         if self._scale_image:
             left = cv2.resize(left, (self._left_w, self.height), interpolation=cv2.INTER_AREA)
