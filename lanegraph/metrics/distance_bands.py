@@ -23,8 +23,9 @@ import numpy as np
 
 from lanegraph.geometry.bev_grid import TARGET_GRID, BEVGrid
 from lanegraph.graph.lane_graph import LaneGraph
-from lanegraph.metrics.definitions import CURVE_BASIS, THRESHOLDS, check_lane_count, row_blocks, summarize
+from lanegraph.metrics.definitions import CURVE_BASIS, THRESHOLDS, check_lane_count, summarize
 from lanegraph.metrics.edges import EdgeMatch, EdgeMetrics, summarize_edge_counters
+from lanegraph.metrics.stsu import assigned_point_distances
 
 # Distance ahead (z, metres), [lo, hi) each, the last [lo, hi]: near, middle and far third of the target area.
 BANDS_M = ((0.0, 15.0), (15.0, 30.0), (30.0, 50.0))
@@ -92,23 +93,14 @@ class DistanceBandMetrics:
             return
         pred_cp = self.grid.normalized_from_metric(pred.control_points[kept])  # (P, 3, 2)
         gt_cp = self.grid.normalized_from_metric(gt.control_points)  # (G, 3, 2)
-        pred_pts, gt_pts = CURVE_BASIS @ pred_cp, CURVE_BASIS @ gt_cp  # (P, 100, 2), (G, 100, 2)
-        assigned = np.empty(len(kept), np.int64)  # STSU's many-to-one assignment, no gate
-        for rows in row_blocks(len(kept), len(gt), scale=64):
-            cost = ((pred_cp[rows, None] - gt_cp[None]) ** 2).sum(-1).mean(-1)  # (p, G)
-            assigned[rows] = np.argmin(cost, axis=1)
         t2 = THRESHOLDS**2
-        for rows in row_blocks(len(kept), 1):
-            a, b = pred_pts[rows], gt_pts[assigned[rows]]  # (p, 100, 2) each
-            d2 = (a**2).sum(-1)[:, :, None] + (b**2).sum(-1)[:, None, :] - 2.0 * a @ b.transpose(0, 2, 1)
-            np.maximum(d2, 0.0, out=d2)
+        for rows, lanes, pred_to_gt, gt_to_pred in assigned_point_distances(pred_cp, gt_cp):
             # [b, t]: points of band b closer than threshold t (TP), and of the lane's, at most t away.
-            below = self._count(pred_band[rows].ravel(), np.searchsorted(t2, d2.min(axis=2).ravel(), side="right"))
-            at_most = self._count(gt_band[assigned[rows]].ravel(),
-                                  np.searchsorted(t2, d2.min(axis=1).ravel(), side="left"))
+            below = self._count(pred_band[rows].ravel(), np.searchsorted(t2, pred_to_gt.ravel(), side="right"))
+            at_most = self._count(gt_band[lanes].ravel(), np.searchsorted(t2, gt_to_pred.ravel(), side="left"))
             self.tp += below
             self.fp += self._count(pred_band[rows].ravel()) - below
-            self.fn += self._count(gt_band[assigned[rows]].ravel()) - at_most
+            self.fn += self._count(gt_band[lanes].ravel()) - at_most
 
     def _edges(self, pred: LaneGraph, gt: LaneGraph, match: EdgeMatch) -> None:
         """C-F (edges)'s counts by band: TP and FN at the super-edge's junction, FP at the predicted edge."""

@@ -78,26 +78,16 @@ class STSUMetrics:
             self.c_fn += int(gt_adj.sum())
             return
         pred_cp = self.grid.normalized_from_metric(pred.control_points[kept])  # (P, 3, 2)
-        pred_pts = CURVE_BASIS @ pred_cp  # (P, 100, 2)
         if n_gt == 0:
             self.fp += N_POINTS * len(kept)
             self.c_fp += int(adj.sum())
             return
         gt_cp = self.grid.normalized_from_metric(gt.control_points)  # (G, 3, 2)
-        gt_pts = CURVE_BASIS @ gt_cp  # (G, 100, 2)
-        # Assignment: mean squared distance between control points (in blocks of predictions: bounded memory).
         assigned = np.empty(len(kept), np.int64)  # (P,)
-        for rows in row_blocks(len(kept), n_gt, scale=64):  # 48 bytes a pair
-            cost = ((pred_cp[rows, None] - gt_cp[None]) ** 2).sum(-1).mean(-1)  # (p, G)
-            assigned[rows] = np.argmin(cost, axis=1)
         t2 = THRESHOLDS**2
-        for rows in row_blocks(len(kept), 1):
-            a, b = pred_pts[rows], gt_pts[assigned[rows]]  # (p, 100, 2) each
-            # Squared distances of all point pairs through one batched matrix product.
-            d2 = (a**2).sum(-1)[:, :, None] + (b**2).sum(-1)[:, None, :] - 2.0 * a @ b.transpose(0, 2, 1)
-            np.maximum(d2, 0.0, out=d2)
-            pred_to_gt = d2.min(axis=2).ravel()  # squared, (p·100,)
-            gt_to_pred = d2.min(axis=1).ravel()
+        for rows, lanes, pred_to_gt, gt_to_pred in assigned_point_distances(pred_cp, gt_cp):
+            assigned[rows] = lanes
+            pred_to_gt, gt_to_pred = pred_to_gt.ravel(), gt_to_pred.ravel()  # squared, (p·100,)
             # Counts per threshold without a (points × thresholds) array: how many thresholds each distance beats.
             below = np.cumsum(np.bincount(np.searchsorted(t2, pred_to_gt, side="right"), minlength=len(t2) + 1))[:-1]
             self.tp += below  # d < t
@@ -127,6 +117,25 @@ class STSUMetrics:
         :func:`summarize_counters` turns any such sum into the metrics."""
         return [*map(float, self.tp), *map(float, self.fp), *map(float, self.fn), float(self.detected),
                 float(self.gt_lanes), float(self.c_tp), float(self.c_fp), float(self.c_fn), float(self.samples)]
+
+
+def assigned_point_distances(pred_cp: np.ndarray, gt_cp: np.ndarray):
+    """STSU's assignment and point distances (steps 1–3 of the module docstring), in blocks of predictions
+    (bounded memory). ``pred_cp`` (P, 3, 2), ``gt_cp`` (G, 3, 2), G ≥ 1, in normalised BEV. Yields
+    (rows (a slice of the P), their assigned lanes (p,), each prediction point's squared distance to its
+    lane's nearest point (p, 100), each lane point's squared distance to the prediction's nearest (p, 100))."""
+    pred_pts, gt_pts = CURVE_BASIS @ pred_cp, CURVE_BASIS @ gt_cp  # (P, 100, 2), (G, 100, 2)
+    # Assignment: mean squared distance between control points, many-to-one, no gate.
+    assigned = np.empty(len(pred_cp), np.int64)  # (P,)
+    for rows in row_blocks(len(pred_cp), len(gt_cp), scale=64):  # 48 bytes a pair
+        cost = ((pred_cp[rows, None] - gt_cp[None]) ** 2).sum(-1).mean(-1)  # (p, G)
+        assigned[rows] = np.argmin(cost, axis=1)
+    for rows in row_blocks(len(pred_cp), 1):
+        a, b = pred_pts[rows], gt_pts[assigned[rows]]  # (p, 100, 2) each
+        # Squared distances of all point pairs through one batched matrix product.
+        d2 = (a**2).sum(-1)[:, :, None] + (b**2).sum(-1)[:, None, :] - 2.0 * a @ b.transpose(0, 2, 1)
+        np.maximum(d2, 0.0, out=d2)
+        yield rows, assigned[rows], d2.min(axis=2), d2.min(axis=1)
 
 
 def summarize_counters(counters) -> dict:
