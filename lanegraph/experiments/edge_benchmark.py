@@ -263,8 +263,11 @@ def edge_decoding_lines(record: dict | None) -> list[str]:
                   f"({', '.join(pic['samples'])}), by the head's probability (top) and by the fused rule (bottom), over "
                   "the ground truth (grey); dashed arrows are the decided edges:", "",
                   f"![edge decoding](img/{pic['file']})"]
-    lines += ["", "```bash", "lanegraph bench edges   # the caches of every query: runs/edge-decoding "
-              f"(about {record['seconds'] / 3600:.1f} h on this record's machine, 2 cores)", "```"]
+    predicting = sum(e.get("validation", {}).get("eval_s", 0.0) + e.get("test_eval_s", 0.0) for e in methods.values())
+    lines += ["", f"Predicting the caches (every query of val and test, once per method) took {predicting / 3600:.1f} h "
+              f"of this project's 2-core CPU, other work beside it; fitting and scoring from them "
+              f"{record['seconds'] / 60:.0f} min:", "", "```bash",
+              "lanegraph bench edges   # the caches in runs/edge-decoding (--cache DIR); a rerun reads them", "```"]
     return lines
 
 
