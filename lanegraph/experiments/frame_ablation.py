@@ -13,7 +13,6 @@ encoded once instead of once per window and sample; the outputs equal those of n
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -75,16 +74,15 @@ class OwnFrameMaps:
 
 
 # What a sample's prediction is kept as between runs (``partial``): only what the metrics read. Every
-# counter (STSU's, the strict variant, C-F (edges), stability) looks at lanes with existence > 0.3 and,
-# among them, edges with probability > 0.4; a self-pair is kept, as STSU's C-F counts it.
-KEPT_EXISTENCE, KEPT_EDGE = 0.3, 0.4
+# counter (STSU's, the strict variant, C-F (edges), edge AP, stability) looks at lanes with existence > 0.3
+# only; edge AP ranks every pair among them whatever its probability, so all their pairs are kept
+# (self-pairs too, as STSU's C-F counts them).
+KEPT_EXISTENCE = 0.3
 
 
 def scored_part(graph: LaneGraph) -> LaneGraph:
     """The part of a predicted graph that the metrics read (see :data:`KEPT_EXISTENCE`)."""
-    kept = graph.thresholded(KEPT_EXISTENCE)
-    strong = kept.edge_scores > KEPT_EDGE
-    return dataclasses.replace(kept, edges=kept.edges[strong], edge_scores=kept.edge_scores[strong])
+    return graph.thresholded(KEPT_EXISTENCE)
 
 
 @torch.no_grad()

@@ -161,7 +161,7 @@ def test_the_metrics_read_only_the_scored_part_of_a_prediction():
     assert sum(len(p) for p in part) < sum(len(g) for g in raw) and sum(len(p.edges) for p in part) < sum(len(g.edges) for g in raw)
     assert any((p.edges[:, 0] == p.edges[:, 1]).any() for p in part)
     want, got = score_graphs(gts, raw, per_sequence=True), score_graphs(gts, part, per_sequence=True)
-    for key in ("M-F", "Detect", "C-F", "strict", "edges", "sequence_mean"):
-        assert got[key] == want[key], key
+    for key in ("M-F", "Detect", "C-F", "strict", "edges", "sequence_mean", "by_distance"):
+        assert got[key] == want[key], key  # edge AP included: it ranks every pair of kept lanes, kept whatever its score
     assert want["C-F"] > 0 and want["edges"]["tp"] + want["edges"]["fp"] > 0  # edges were counted at all
     assert prediction_stability(ds, part) == prediction_stability(ds, raw)
