@@ -167,7 +167,8 @@ def _write_decodings(record: Path, chosen: dict[str, dict[str, EdgeDecoding]], s
             table.update({m: d.to_dict() for m, d in by_method.items()})
             meta["metadata"]["edge_decoding"] = table
             atomic_write_text(target, json.dumps(meta, indent=1) + "\n")
-            written.append(str(target))
+            # The record names the shipped checkpoint by its place in the package, not by a machine's path.
+            written.append(f"lanegraph/shipped/{target.name}" if target == shipped_json else str(target))
     return written
 
 

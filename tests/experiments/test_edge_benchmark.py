@@ -68,7 +68,8 @@ def test_bench_from_caches(record):
     assert set(stsu) == {"model", "postmerge"}
     ship = json.loads(shipped.read_text())["metadata"]["edge_decoding"]
     assert set(ship) == {"other", "model"}  # the shipped checkpoint has Ours's weights: updated, others kept
-    assert sorted(out["checkpoints"]) == sorted([str(rec / "stsu.json"), str(rec / "ours.json"), str(shipped)])
+    assert sorted(out["checkpoints"]) == sorted([str(rec / "stsu.json"), str(rec / "ours.json"),
+                                                 f"lanegraph/shipped/{shipped.name}"])
 
 
 def test_document_section(record):
