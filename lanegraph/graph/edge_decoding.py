@@ -180,18 +180,19 @@ def pair_features(graph: LaneGraph, pairs: np.ndarray | None = None) -> np.ndarr
     end_to_j = np.linalg.norm(pts[j] - cp[i, 2][:, None], axis=2).min(1)
     start_to_i = np.linalg.norm(pts[i] - cp[j, 0][:, None], axis=2).min(1)
     s = GAP_SCALE_M
-    return np.stack([_logit(_edge_probabilities(graph, pairs)), _logit(_edge_probabilities(graph, pairs[:, ::-1])),
+    table = _probability_table(graph)  # once: the pair's probability and its reverse's both read it
+    return np.stack([_logit(table[i, j]), _logit(table[j, i]),
                      _logit(e[i]), _logit(e[j]), -np.linalg.norm(d, axis=1) / s, ahead / s, -aside / s,
                      -end_to_j / s, -start_to_i / s, (end[i] * start[j]).sum(1)], axis=1)
 
 
-def _edge_probabilities(graph: LaneGraph, pairs: np.ndarray) -> np.ndarray:
-    """The head's probability of each pair (0 where the graph does not score it)."""
+def _probability_table(graph: LaneGraph) -> np.ndarray:
+    """The head's probability of every ordered pair (N, N) (0 where the graph does not score it)."""
     n = len(graph)
     table = np.zeros((n, n))
     if len(graph.edges):
         table[graph.edges[:, 0], graph.edges[:, 1]] = graph.edge_scores
-    return table[pairs[:, 0], pairs[:, 1]] if len(pairs) else np.zeros(0)
+    return table
 
 
 def fused_scores(features: np.ndarray, weights: tuple[float, ...] | np.ndarray) -> np.ndarray:
